@@ -1,0 +1,83 @@
+"""The SafeEnv contract: a Brax-style env with a per-step constraint signal.
+
+A task is any object with ``reset(key) -> State``, ``step(state, action) ->
+State``, ``observation_size`` and ``action_size`` whose ``step`` writes the
+per-step constraint signal c ∈ {0, 1} (thesis Eq. 2.34) into
+``state.info["cost"]``. :class:`SafeEnv` wraps such a task and turns it into a
+state-wise constrained episode (thesis §2.3.1):
+
+* the episode ends at the first violation (``cost == 1``): ``done = 1`` and
+  ``info["truncation"] = 0`` — critics must NOT bootstrap through it;
+* the episode is cut at ``episode_length`` steps without a violation:
+  ``done = 1`` and ``info["truncation"] = 1`` — critics DO bootstrap through it;
+* ``info["steps"]`` counts steps taken in the current episode.
+
+Auto-reset is the training loop's job (it must store the true next
+observation before resetting), so ``SafeEnv.step`` never resets.
+Everything here is pure and jit/vmap-able.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import State
+
+__all__ = ["State", "Task", "SafeEnv", "terminated"]
+
+
+class Task(Protocol):
+    """What a task module provides; ``step`` must set ``info["cost"]``."""
+
+    observation_size: int
+    action_size: int
+
+    def reset(self, key: jax.Array) -> State: ...
+
+    def step(self, state: State, action: jax.Array) -> State: ...
+
+
+def terminated(state: State) -> jax.Array:
+    """1.0 where the episode ended by a violation (no bootstrap), else 0.0."""
+    return state.done * (1.0 - state.info["truncation"])
+
+
+class SafeEnv:
+    """Constrained-episode wrapper: violation termination + time-limit truncation."""
+
+    def __init__(self, task: Any, episode_length: int = 1000, name: str = ""):
+        if episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
+        self.task = task
+        self.episode_length = int(episode_length)
+        self.name = name or type(task).__name__
+
+    @property
+    def observation_size(self) -> int:
+        return int(self.task.observation_size)
+
+    @property
+    def action_size(self) -> int:
+        return int(self.task.action_size)
+
+    def reset(self, key: jax.Array) -> State:
+        state = self.task.reset(key)
+        info = dict(state.info)
+        info["cost"] = jnp.zeros(())
+        info["truncation"] = jnp.zeros(())
+        info["steps"] = jnp.zeros((), jnp.int32)
+        return state.replace(done=jnp.zeros(()), reward=jnp.zeros(()), info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        steps = state.info["steps"] + 1
+        nxt = self.task.step(state, action)
+        cost = jnp.asarray(nxt.info["cost"], jnp.float32)
+        out_of_time = (steps >= self.episode_length).astype(jnp.float32)
+        # A violation on the last step is a violation, not a truncation.
+        truncation = out_of_time * (1.0 - cost)
+        done = jnp.maximum(cost, out_of_time)
+        info = dict(nxt.info)
+        info.update(cost=cost, truncation=truncation, steps=steps)
+        return nxt.replace(done=done, info=info)
