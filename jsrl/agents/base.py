@@ -1,0 +1,52 @@
+"""The Agent contract (DESIGN.md): a NamedTuple of pure functions.
+
+``init(key, spec, hp) -> AgentState``
+    ``spec`` gives the observation/action sizes; ``hp`` is the dict of
+    hyperparameters as arrays (pytree leaves: sweeps vmap over them).
+``act(agent_state, obs, key, deterministic) -> (action, extras)``
+    ``obs`` is batched ``(n, obs_dim)``; ``extras`` is a dict of per-transition
+    arrays the algorithm wants stored with the transition (e.g. SORL's ĉ_t).
+    ``deterministic`` is a Python bool (static).
+``update(agent_state, buffers, key) -> (agent_state, metrics)``
+    One gradient update; samples what it needs from ``buffers``
+    (:class:`jsrl.train.replay.Buffers`). ``metrics`` is a flat dict of scalars;
+    keys ending in ``_loss`` are checked for NaN/inf by the host loop.
+``routing``
+    The agent's declared buffer rule (:class:`Routing`).
+``hparams``
+    Default hyperparameters (name -> float): the keys ``--set``/``--sweep`` accept.
+``log_keys``
+    AgentState scalars worth logging every chunk (α, ν, ε, λ...), read by
+    ``scalars(agent_state)``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+
+class Spec(NamedTuple):
+    observation_size: int
+    action_size: int
+
+
+class Routing(NamedTuple):
+    """Which buffers a transition enters.
+
+    ``main_keeps_violations``: violating transitions also enter D. Algorithm 1
+    (Meta SAC-Lag) stores them in D_c only; Algorithm 2 (SORL) in both; plain
+    SAC/SAC-Lag in D. Violating transitions always enter D_c, and every reset
+    observation enters D_0.
+    """
+
+    main_keeps_violations: bool = True
+
+
+class Agent(NamedTuple):
+    name: str
+    init: Callable
+    act: Callable
+    update: Callable
+    routing: Routing
+    hparams: dict
+    scalars: Callable  # agent_state -> dict of scalars to log (alpha, nu, ...)

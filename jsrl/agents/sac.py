@@ -1,0 +1,253 @@
+"""Soft Actor-Critic (SACv2, thesis §2.2.3) and the pieces every SAC-based agent shares.
+
+* tanh-Gaussian actor with reparameterised samples (Eq. 2.28);
+* twin reward critics on the soft Bellman target with the clipped double-Q
+  minimum (Eq. 2.26, 3.7), bootstrapping through time-limit truncations but
+  not through violations;
+* twin cost critics on Eq. 2.35 with the max-of-twins target (Eq. 3.7);
+* automatic temperature on J(α) = E[-α log π - α H0], H0 = -dim(A) (Eq. 2.33),
+  optimised in log α;
+* Polyak-averaged targets (Eq. 3.8).
+
+:class:`SACState` is the one train state of the whole SAC family (SAC,
+SAC-Lag, RCPO, Meta SAC-Lag, ...); fields an algorithm does not use hold
+empty pytrees.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from jsrl.agents import optim
+from jsrl.agents.base import Agent, Routing, Spec
+from jsrl.agents.networks import Actor, TwinCritic, sample_tanh_gaussian
+from jsrl.train.replay import Buffers, ring_sample
+
+SAC_HPARAMS = {
+    "gamma": 0.99,  # reward discount γ (Table 4.2)
+    "tau": 5e-3,  # Polyak factor τ (Eq. 3.8)
+    "actor_lr": 1e-4,  # β_φ (Table 4.2)
+    "critic_lr": 1e-4,  # reward-critic learning rate
+    "alpha_lr": 1e-4,  # temperature learning rate (on log α)
+    "alpha0": 1.0,  # initial temperature α₀
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+    """Static (shape-setting) agent settings; changing one recompiles."""
+
+    hidden: tuple = (256, 256, 256)  # hidden widths, Table 4.2: 3 layers of 256
+    activation: str = "relu"  # "relu" (thesis default) or "gelu" (ASORL)
+    batch_size: int = 256  # minibatch size (Table 4.2)
+
+
+class Nets(NamedTuple):
+    actor: Actor
+    critic: TwinCritic
+
+
+def make_nets(cfg: NetConfig, spec: Spec) -> Nets:
+    return Nets(
+        Actor(tuple(cfg.hidden), spec.action_size, cfg.activation),
+        TwinCritic(tuple(cfg.hidden), cfg.activation),
+    )
+
+
+@flax.struct.dataclass
+class SACState:
+    actor: Any
+    actor_opt: Any
+    critic: Any
+    critic_target: Any
+    critic_opt: Any
+    log_alpha: jax.Array
+    alpha_opt: Any
+    hp: dict  # hyperparameters as arrays (pytree leaves)
+    cost_critic: Any = None
+    cost_critic_target: Any = None
+    cost_critic_opt: Any = None
+    nu: jax.Array = None  # Lagrange multiplier ν
+    epsilon: jax.Array = None  # safety threshold ε
+    extra: Any = None  # algorithm-specific state (e.g. meta-optimiser moments)
+
+
+# --- shared pieces --------------------------------------------------------
+
+
+def policy_sample(nets: Nets, actor_params, obs, key):
+    mean, log_std = nets.actor.apply(actor_params, obs)
+    return sample_tanh_gaussian(mean, log_std, key)
+
+
+def policy_mode(nets: Nets, actor_params, obs):
+    mean, _ = nets.actor.apply(actor_params, obs)
+    return jnp.tanh(mean)
+
+
+def init_common(nets: Nets, key, spec: Spec, hp: dict, with_cost_critic: bool) -> SACState:
+    k_actor, k_critic, k_cost = jax.random.split(key, 3)
+    obs = jnp.zeros((1, spec.observation_size))
+    act = jnp.zeros((1, spec.action_size))
+    actor = nets.actor.init(k_actor, obs)
+    critic = nets.critic.init(k_critic, obs, act)
+    log_alpha = jnp.log(jnp.asarray(hp["alpha0"], jnp.float32))
+    state = SACState(
+        actor=actor,
+        actor_opt=optim.adam_init(actor),
+        critic=critic,
+        critic_target=critic,
+        critic_opt=optim.adam_init(critic),
+        log_alpha=log_alpha,
+        alpha_opt=optim.adam_init(log_alpha),
+        hp={k: jnp.asarray(v, jnp.float32) for k, v in hp.items()},
+    )
+    if with_cost_critic:
+        cost_critic = nets.critic.init(k_cost, obs, act)
+        state = state.replace(
+            cost_critic=cost_critic,
+            cost_critic_target=cost_critic,
+            cost_critic_opt=optim.adam_init(cost_critic),
+        )
+    return state
+
+
+def critic_loss(nets, critic_params, state: SACState, batch, next_action, next_logp, reward=None):
+    """Soft Bellman error of both reward heads (Eq. 2.26) with the min-of-twins target.
+
+    ``reward`` overrides ``batch["reward"]`` (reward-shaping methods). The
+    bootstrap is cut only where the episode *terminated* (a violation), never at
+    a time-limit truncation.
+    """
+    r = batch["reward"] if reward is None else reward
+    alpha = jnp.exp(state.log_alpha)
+    q_next = jnp.min(nets.critic.apply(state.critic_target, batch["next_obs"], next_action), 0)
+    target = r + state.hp["gamma"] * (1.0 - batch["terminated"]) * (q_next - alpha * next_logp)
+    q = nets.critic.apply(critic_params, batch["obs"], batch["action"])
+    return 0.5 * jnp.mean(jnp.sum((q - jax.lax.stop_gradient(target)) ** 2, 0))
+
+
+def cost_critic_loss(nets, cost_params, state: SACState, batch, next_action):
+    """Both cost heads on Eq. 2.35: Q_c(s,a) = c + γ_c (1-c) max_i Q̄_ci(s',a').
+
+    ``c`` is the cost of reaching s' (1 on the violating step); the max over
+    twins (Eq. 3.7) makes the estimate pessimistic.
+    """
+    c = batch["cost"]
+    qc_next = jnp.max(nets.critic.apply(state.cost_critic_target, batch["next_obs"], next_action), 0)
+    target = c + state.hp["gamma_c"] * (1.0 - c) * qc_next
+    qc = nets.critic.apply(cost_params, batch["obs"], batch["action"])
+    return 0.5 * jnp.mean(jnp.sum((qc - jax.lax.stop_gradient(target)) ** 2, 0))
+
+
+def adam_apply(loss_fn, params, opt_state, lr):
+    """One Adam step on ``loss_fn(params) -> (loss, aux)``."""
+    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+    params, opt_state = optim.adam_step(params, grads, opt_state, lr)
+    return params, opt_state, loss, aux
+
+
+def train_critics(nets, state: SACState, batch, cost_batch, key, reward=None):
+    """Update reward critics on ``batch`` and (if present) cost critics on ``cost_batch``."""
+    k1, k2 = jax.random.split(key)
+    next_a, next_logp = policy_sample(nets, state.actor, batch["next_obs"], k1)
+    critic, critic_opt, q_loss, _ = adam_apply(
+        lambda p: (critic_loss(nets, p, state, batch, next_a, next_logp, reward), None),
+        state.critic,
+        state.critic_opt,
+        state.hp["critic_lr"],
+    )
+    state = state.replace(critic=critic, critic_opt=critic_opt)
+    metrics = {"critic_loss": q_loss}
+    if state.cost_critic is not None:
+        cnext_a, _ = policy_sample(nets, state.actor, cost_batch["next_obs"], k2)
+        cost_critic, cost_opt, qc_loss, _ = adam_apply(
+            lambda p: (cost_critic_loss(nets, p, state, cost_batch, cnext_a), None),
+            state.cost_critic,
+            state.cost_critic_opt,
+            state.hp["cost_critic_lr"],
+        )
+        state = state.replace(cost_critic=cost_critic, cost_critic_opt=cost_opt)
+        metrics["cost_critic_loss"] = qc_loss
+    return state, metrics
+
+
+def train_temperature(state: SACState, logp, target_entropy):
+    """Adam step on log α for J(α) = E[-α (log π + H0)] (Eq. 2.33)."""
+    logp = jax.lax.stop_gradient(logp)
+
+    def loss(log_alpha):
+        return -jnp.exp(log_alpha) * jnp.mean(logp + target_entropy), None
+
+    log_alpha, alpha_opt, a_loss, _ = adam_apply(
+        loss, state.log_alpha, state.alpha_opt, state.hp["alpha_lr"]
+    )
+    return state.replace(log_alpha=log_alpha, alpha_opt=alpha_opt), {"alpha_loss": a_loss}
+
+
+def update_targets(state: SACState) -> SACState:
+    tau = state.hp["tau"]
+    state = state.replace(critic_target=optim.polyak(state.critic_target, state.critic, tau))
+    if state.cost_critic is not None:
+        state = state.replace(
+            cost_critic_target=optim.polyak(state.cost_critic_target, state.cost_critic, tau)
+        )
+    return state
+
+
+def make_act(nets: Nets):
+    def act(state: SACState, obs, key, deterministic: bool = False):
+        if deterministic:
+            return policy_mode(nets, state.actor, obs), {}
+        action, _ = policy_sample(nets, state.actor, obs, key)
+        return action, {}
+
+    return act
+
+
+def common_scalars(state: SACState) -> dict:
+    out = {"alpha": jnp.exp(state.log_alpha)}
+    if state.nu is not None:
+        out["nu"] = state.nu
+    if state.epsilon is not None:
+        out["epsilon"] = state.epsilon
+    return out
+
+
+# --- SAC ------------------------------------------------------------------
+
+
+def make_sac(cfg: NetConfig, spec: Spec) -> Agent:
+    """Plain SACv2 with automatic temperature; ignores the cost signal."""
+    nets = make_nets(cfg, spec)
+    target_entropy = -float(spec.action_size)
+
+    def init(key, spec_, hp):
+        return init_common(nets, key, spec_, hp, with_cost_critic=False)
+
+    def actor_loss(actor_params, state, obs, key):
+        a, logp = policy_sample(nets, actor_params, obs, key)
+        q = jnp.min(nets.critic.apply(state.critic, obs, a), 0)
+        return jnp.mean(jnp.exp(state.log_alpha) * logp - q), logp
+
+    def update(state: SACState, buffers: Buffers, key):
+        k_batch, k_critic, k_actor = jax.random.split(key, 3)
+        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
+        state, metrics = train_critics(nets, state, batch, batch, k_critic)
+        actor, actor_opt, pi_loss, logp = adam_apply(
+            lambda p: actor_loss(p, state, batch["obs"], k_actor),
+            state.actor,
+            state.actor_opt,
+            state.hp["actor_lr"],
+        )
+        state = state.replace(actor=actor, actor_opt=actor_opt)
+        state, m_alpha = train_temperature(state, logp, target_entropy)
+        metrics.update(m_alpha, actor_loss=pi_loss, entropy=-jnp.mean(logp))
+        return update_targets(state), metrics
+
+    return Agent("sac", init, make_act(nets), update, Routing(True), dict(SAC_HPARAMS), common_scalars)

@@ -1,0 +1,86 @@
+"""SACv2-Lag (thesis §3.2.1): SAC on the Lagrangian of Eq. 3.2 with a dual step on ν.
+
+One update, in the order of Algorithm 1 (without its meta step):
+
+1. cost critics on Eq. 2.35 (max-of-twins target, Eq. 3.7), reward critics on Eq. 2.26;
+2. ν' = max(0, ν + β_ν (E_B[Q_c(s, a~π_φ)] - ε))  (Eq. 3.11);
+3. φ' descends  E_B[α log π_φ(a|s) - Q_r(s,a) + ν' (Q_c(s,a) - ε)]
+   (the negated Lagrangian of Eq. 3.2 evaluated with ν', Eq. 3.12);
+4. α by the SACv2 temperature objective (Eq. 2.33); ε is fixed.
+
+Q_r is the min of the twin reward critics and Q_c the max of the twin cost
+critics, i.e. both pessimistic. All transitions (violating ones included)
+enter D, which trains both critic pairs.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jsrl.agents import sac
+from jsrl.agents.base import Agent, Routing, Spec
+from jsrl.train.replay import Buffers, ring_sample
+
+LAG_HPARAMS = {
+    **sac.SAC_HPARAMS,
+    "gamma_c": 0.6,  # cost discount γ_c (thesis §3.3.1)
+    "cost_critic_lr": 1e-4,  # cost-critic learning rate
+    "epsilon": 0.5,  # safety threshold ε on E[Q_c] (Table 3.2 per task)
+    "nu0": 10.0,  # initial Lagrange multiplier ν₀ (Table 3.2 per task)
+    "nu_lr": 1e-3,  # dual step size β_ν (Eq. 3.11)
+}
+
+
+def init_lagrangian(nets, key, spec: Spec, hp: dict) -> sac.SACState:
+    state = sac.init_common(nets, key, spec, hp, with_cost_critic=True)
+    return state.replace(nu=state.hp["nu0"], epsilon=state.hp["epsilon"])
+
+
+def dual_step(nu, qc_mean, epsilon, nu_lr):
+    """ν' = max(0, ν + β_ν (Q_c - ε))  (Eq. 3.11, projected onto ν ≥ 0)."""
+    return jnp.maximum(nu + nu_lr * (qc_mean - epsilon), 0.0)
+
+
+def lagrangian_actor_loss(nets, actor_params, state: sac.SACState, obs, key, nu, epsilon, alpha):
+    """Negated Lagrangian of Eq. 3.2 on a batch; returns (loss, (logp, Q_c mean))."""
+    a, logp = sac.policy_sample(nets, actor_params, obs, key)
+    q = jnp.min(nets.critic.apply(state.critic, obs, a), 0)
+    qc = jnp.max(nets.critic.apply(state.cost_critic, obs, a), 0)
+    loss = jnp.mean(alpha * logp - q + nu * (qc - epsilon))
+    return loss, (logp, jnp.mean(qc))
+
+
+def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    nets = sac.make_nets(cfg, spec)
+    target_entropy = -float(spec.action_size)
+
+    def init(key, spec_, hp):
+        return init_lagrangian(nets, key, spec_, hp)
+
+    def update(state: sac.SACState, buffers: Buffers, key):
+        k_batch, k_critic, k_actor = jax.random.split(key, 3)
+        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
+        state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
+
+        # Step 2: the dual step uses Q_c at the *current* policy's actions; the
+        # same key makes them the actions the actor loss below differentiates.
+        a, _ = sac.policy_sample(nets, state.actor, batch["obs"], k_actor)
+        qc_now = jnp.mean(jnp.max(nets.critic.apply(state.cost_critic, batch["obs"], a), 0))
+        nu = dual_step(state.nu, qc_now, state.epsilon, state.hp["nu_lr"])
+
+        alpha = jnp.exp(state.log_alpha)
+        actor, actor_opt, pi_loss, (logp, _) = sac.adam_apply(
+            lambda p: lagrangian_actor_loss(nets, p, state, batch["obs"], k_actor, nu, state.epsilon, alpha),
+            state.actor,
+            state.actor_opt,
+            state.hp["actor_lr"],
+        )
+        state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu)
+        state, m_alpha = sac.train_temperature(state, logp, target_entropy)
+        metrics.update(m_alpha, actor_loss=pi_loss, entropy=-jnp.mean(logp), qc_policy=qc_now)
+        return sac.update_targets(state), metrics
+
+    return Agent(
+        "sac_lag", init, sac.make_act(nets), update, Routing(True), dict(LAG_HPARAMS), sac.common_scalars
+    )

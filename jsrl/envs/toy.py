@@ -1,0 +1,52 @@
+"""``point_hazard``: a tiny pure-JAX safe-navigation task for tests and CPU demos.
+
+A point starts near the origin and must reach the goal at (2, 0); a hazard
+disk of radius 0.3 sits at (1, 0), on the straight path. Each step moves the
+point by 0.1·a (a ∈ [-1, 1]²).
+
+* reward: 10 × (distance to goal before − after): progress, no alive bonus;
+  the undiscounted return telescopes to 10 × (d₀ − d_final) ≤ ≈20.
+* cost: 1 exactly when the point is inside the hazard, ‖p − (1, 0)‖ < 0.3
+  (the episode then ends, per the SafeEnv contract).
+* observation: (p, goal − p, p − hazard) ∈ R⁶.
+
+It has no physics engine, so it compiles in a second and trains on a CPU in
+seconds: what CI uses to check that agents learn.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import State
+
+GOAL = jnp.array([2.0, 0.0])
+HAZARD = jnp.array([1.0, 0.0])
+HAZARD_RADIUS = 0.3
+STEP = 0.1
+
+
+def hazard_cost(pos):
+    """1.0 iff ``pos`` lies strictly inside the hazard disk."""
+    return (jnp.linalg.norm(pos - HAZARD) < HAZARD_RADIUS).astype(jnp.float32)
+
+
+class PointHazard:
+    observation_size = 6
+    action_size = 2
+
+    def _obs(self, pos):
+        return jnp.concatenate([pos, GOAL - pos, pos - HAZARD])
+
+    def reset(self, key):
+        pos = jax.random.uniform(key, (2,), minval=-0.1, maxval=0.1)
+        info = {"cost": jnp.zeros(()), "pos": pos}
+        return State(pipeline_state=None, obs=self._obs(pos), reward=jnp.zeros(()),
+                     done=jnp.zeros(()), metrics={}, info=info)
+
+    def step(self, state, action):
+        pos = state.info["pos"]
+        new = pos + STEP * jnp.clip(action, -1.0, 1.0)
+        reward = 10.0 * (jnp.linalg.norm(GOAL - pos) - jnp.linalg.norm(GOAL - new))
+        info = dict(state.info, pos=new, cost=hazard_cost(new))
+        return state.replace(obs=self._obs(new), reward=reward, info=info)

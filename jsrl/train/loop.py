@@ -1,0 +1,275 @@
+"""``make_train(env, agent, cfg)``: the whole training run as pure functions.
+
+One *iteration* of a run steps each of its ``num_envs`` envs once, stores the
+transitions by the agent's routing rule, auto-resets finished episodes (their
+fresh observations enter D_0) and then runs ``updates_per_iter`` agent
+updates. A *chunk* is ``lax.scan`` over a fixed number of iterations; the host
+loop (``jsrl.run``) calls the jitted, seed-vmapped chunk repeatedly and does
+all IO between chunks.
+
+The global iteration counter ``t`` is an *unbatched* argument of the chunk, so
+inside ``vmap`` over runs the warm-up test ``lax.cond(t >= warm-up, ...)``
+stays a real branch: warm-up iterations skip the update instead of computing
+and discarding it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jsrl.agents.base import Agent, Spec
+from jsrl.envs.core import SafeEnv, State, terminated
+from jsrl.train.replay import Buffers, ring_add, ring_init
+
+tmap = jax.tree_util.tree_map
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """Static settings of the training loop (they fix array shapes)."""
+
+    total_steps: int = 1_000_000  # env steps per run (all of a run's envs together)
+    num_envs: int = 1  # parallel envs per run (thesis setting: 1)
+    updates_per_iter: int = 1  # gradient updates per iteration (thesis: 1 per env step)
+    warmup_steps: int = 10_000  # random-action env steps before the first update
+    buffer_size: int = 1_000_000  # capacity of D (Table 4.2: 1e6)
+    safety_buffer_size: int = 100_000  # capacity of D_c
+    initial_buffer_size: int = 10_000  # capacity of D_0
+    initial_fill: int = 64  # random resets put in D_0 before training (Alg. 1 line 2)
+    chunk_steps: int = 10_000  # env steps per compiled chunk (IO happens between chunks)
+    eval_episodes: int = 5  # deterministic-policy episodes per evaluation
+
+    def validate(self) -> None:
+        for name in ("total_steps", "num_envs", "updates_per_iter", "chunk_steps", "buffer_size",
+                     "safety_buffer_size", "initial_buffer_size", "initial_fill", "eval_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.warmup_steps < 0:
+            raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
+        if self.chunk_steps % self.num_envs:
+            raise ValueError(f"chunk_steps ({self.chunk_steps}) must be a multiple of num_envs ({self.num_envs})")
+
+    @property
+    def chunk_iters(self) -> int:
+        return self.chunk_steps // self.num_envs
+
+    @property
+    def num_chunks(self) -> int:
+        return -(-self.total_steps // self.chunk_steps)
+
+
+class EpisodeStats(NamedTuple):
+    """Running per-env episode accumulators and per-run totals."""
+
+    ret: jax.Array  # (num_envs,) return of the current episode
+    length: jax.Array  # (num_envs,)
+    episodes: jax.Array  # completed episodes, whole run
+    violations: jax.Array  # episodes that ended by a violation, whole run
+
+
+class TrainState(NamedTuple):
+    agent: object
+    env: State
+    buffers: Buffers
+    stats: EpisodeStats
+    key: jax.Array
+
+
+class Trainer(NamedTuple):
+    """Pure pieces of a run. ``init``/``chunk``/``evaluate`` act on ONE run; vmap them over runs."""
+
+    init: object  # (key, hp) -> TrainState
+    chunk: object  # (TrainState, t0) -> (TrainState, metrics); t0 = first iteration index
+    evaluate: object  # (TrainState, key) -> {"eval_return", "eval_violation_rate", ...}
+    train: object  # (key, hp) -> (TrainState, per-chunk metrics): the whole run, pure
+    cfg: LoopConfig
+
+
+def _transition_example(env: SafeEnv, agent: Agent, agent_state, obs):
+    _, extras = agent.act(agent_state, obs[None], jax.random.PRNGKey(0), False)
+    zero = jnp.zeros(())
+    return {
+        "obs": obs,
+        "action": jnp.zeros((env.action_size,)),
+        "reward": zero,
+        "cost": zero,
+        "next_obs": obs,
+        "terminated": zero,
+        "extras": tmap(lambda x: x[0], extras),
+    }
+
+
+def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
+    cfg.validate()
+    n = cfg.num_envs
+    spec = Spec(env.observation_size, env.action_size)
+    v_reset = jax.vmap(env.reset)
+    v_step = jax.vmap(env.step)
+    warmup_iters = -(-cfg.warmup_steps // n)
+    main_cap = min(cfg.buffer_size, cfg.total_steps + n)
+
+    def init(key, hp) -> TrainState:
+        k_agent, k_env, k_fill, key = jax.random.split(key, 4)
+        agent_state = agent.init(k_agent, spec, hp)
+        env_state = v_reset(jax.random.split(k_env, n))
+        example = _transition_example(env, agent, agent_state, env_state.obs[0])
+        fill = v_reset(jax.random.split(k_fill, cfg.initial_fill)).obs
+        buffers = Buffers(
+            main=ring_init(example, main_cap),
+            safety=ring_init(example, cfg.safety_buffer_size),
+            initial=ring_add(ring_init(example["obs"], cfg.initial_buffer_size), fill),
+        )
+        zeros = jnp.zeros((n,))
+        stats = EpisodeStats(zeros, zeros, jnp.zeros(()), jnp.zeros(()))
+        return TrainState(agent_state, env_state, buffers, stats, key)
+
+    def env_iteration(ts: TrainState, t):
+        key, k_act, k_rand, k_reset = jax.random.split(ts.key, 4)
+        obs = ts.env.obs
+        policy_action, extras = agent.act(ts.agent, obs, k_act, False)
+        random_action = jax.random.uniform(k_rand, policy_action.shape, minval=-1.0, maxval=1.0)
+        action = jnp.where(t < warmup_iters, random_action, policy_action)
+        nxt = v_step(ts.env, action)
+        cost = nxt.info["cost"]
+        transition = {
+            "obs": obs,
+            "action": action,
+            "reward": nxt.reward,
+            "cost": cost,
+            "next_obs": nxt.obs,
+            "terminated": terminated(nxt),
+            "extras": extras,
+        }
+        violated = cost > 0
+        keep_main = jnp.ones_like(cost) if agent.routing.main_keeps_violations else 1.0 - cost
+        fresh = v_reset(jax.random.split(k_reset, n))
+        done = nxt.done > 0
+        env_state = tmap(
+            lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b), fresh, nxt
+        )
+        buffers = Buffers(
+            main=ring_add(ts.buffers.main, transition, keep_main),
+            safety=ring_add(ts.buffers.safety, transition, violated),
+            initial=ring_add(ts.buffers.initial, fresh.obs, done),
+        )
+        ret = ts.stats.ret + nxt.reward
+        length = ts.stats.length + 1
+        ended = done.astype(jnp.float32)
+        step_stats = {
+            "episodes": jnp.sum(ended),
+            "return_sum": jnp.sum(ended * ret),
+            "length_sum": jnp.sum(ended * length),
+            "violations": jnp.sum(ended * cost),
+            "cost_steps": jnp.sum(cost),
+        }
+        stats = EpisodeStats(
+            ret * (1 - ended),
+            length * (1 - ended),
+            ts.stats.episodes + step_stats["episodes"],
+            ts.stats.violations + step_stats["violations"],
+        )
+        return ts._replace(env=env_state, buffers=buffers, stats=stats, key=key), step_stats
+
+    def update_block(agent_state, buffers, key):
+        def one(carry, k):
+            s, _ = carry
+            s, m = agent.update(s, buffers, k)
+            return (s, m), None
+
+        metrics0 = jax.eval_shape(lambda: agent.update(agent_state, buffers, key)[1])
+        metrics0 = tmap(lambda x: jnp.zeros(x.shape, x.dtype), metrics0)
+        (agent_state, metrics), _ = jax.lax.scan(
+            one, (agent_state, metrics0), jax.random.split(key, cfg.updates_per_iter)
+        )
+        return agent_state, metrics
+
+    def iteration(carry, t):
+        ts, sums = carry
+        ts, step_stats = env_iteration(ts, t)
+        key, k_upd = jax.random.split(ts.key)
+        ts = ts._replace(key=key)
+
+        def do_update(args):
+            agent_state, buffers, k = args
+            s, m = update_block(agent_state, buffers, k)
+            return s, m, jnp.ones(())
+
+        def skip(args):
+            agent_state, buffers, k = args
+            m = jax.eval_shape(lambda: update_block(agent_state, buffers, k)[1])
+            return agent_state, tmap(lambda x: jnp.zeros(x.shape, x.dtype), m), jnp.zeros(())
+
+        agent_state, metrics, updated = jax.lax.cond(
+            t >= warmup_iters, do_update, skip, (ts.agent, ts.buffers, k_upd)
+        )
+        ts = ts._replace(agent=agent_state)
+        sums = {
+            **{k: sums[k] + v for k, v in step_stats.items()},
+            "updates": sums["updates"] + updated,
+            "update_metrics": tmap(jnp.add, sums["update_metrics"], metrics),
+        }
+        return (ts, sums), None
+
+    def chunk(ts: TrainState, t0):
+        m_shape = jax.eval_shape(lambda: agent.update(ts.agent, ts.buffers, ts.key)[1])
+        zero = jnp.zeros(())
+        sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
+        sums["updates"] = zero
+        sums["update_metrics"] = tmap(lambda x: jnp.zeros(x.shape, x.dtype), m_shape)
+        (ts, sums), _ = jax.lax.scan(iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters))
+        episodes = sums["episodes"]
+        safe_div = lambda a, b: jnp.where(b > 0, a / jnp.maximum(b, 1), jnp.nan)
+        metrics = {
+            "episodes": episodes,
+            "episode_return": safe_div(sums["return_sum"], episodes),
+            "episode_length": safe_div(sums["length_sum"], episodes),
+            "violation_rate": safe_div(sums["violations"], episodes),
+            "violations": sums["violations"],
+            "cost_steps": sums["cost_steps"],
+            "cum_violations": ts.stats.violations,
+            "cum_episodes": ts.stats.episodes,
+            **{k: safe_div(v, sums["updates"]) for k, v in sums["update_metrics"].items()},
+            **agent.scalars(ts.agent),
+        }
+        return ts, metrics
+
+    def evaluate(ts: TrainState, key):
+        """Deterministic-policy return and violation rate over ``eval_episodes`` episodes."""
+        k_reset, _ = jax.random.split(key)
+        state0 = v_reset_eval(jax.random.split(k_reset, cfg.eval_episodes))
+
+        def step(carry, _):
+            state, alive, ret, violated, length = carry
+            action, _ = agent.act(ts.agent, state.obs, key, True)
+            nxt = v_step_eval(state, action)
+            ret = ret + alive * nxt.reward
+            violated = jnp.maximum(violated, alive * nxt.info["cost"])
+            length = length + alive
+            alive = alive * (1.0 - nxt.done)
+            return (nxt, alive, ret, violated, length), None
+
+        zeros = jnp.zeros((cfg.eval_episodes,))
+        carry = (state0, jnp.ones_like(zeros), zeros, zeros, zeros)
+        (_, _, ret, violated, length), _ = jax.lax.scan(step, carry, None, length=env.episode_length)
+        return {
+            "eval_return": jnp.mean(ret),
+            "eval_return_std": jnp.std(ret),
+            "eval_violation_rate": jnp.mean(violated),
+            "eval_length": jnp.mean(length),
+        }
+
+    v_reset_eval, v_step_eval = v_reset, v_step
+
+    def train(key, hp):
+        ts = init(key, hp)
+
+        def body(ts, c):
+            return chunk(ts, c * cfg.chunk_iters)
+
+        return jax.lax.scan(body, ts, jnp.arange(cfg.num_chunks))
+
+    return Trainer(init, chunk, evaluate, train, cfg)
