@@ -232,6 +232,7 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             "cost_steps": sums["cost_steps"],
             "cum_violations": ts.stats.violations,
             "cum_episodes": ts.stats.episodes,
+            "updates": sums["updates"],
             **{k: safe_div(v, sums["updates"]) for k, v in sums["update_metrics"].items()},
             **agent.scalars(ts.agent),
         }

@@ -1,0 +1,209 @@
+"""Run configuration: static settings, hyperparameters as data, and validation.
+
+A run is ``(algo, env, seeds)`` plus three groups of settings, all settable
+with ``--set key=value``:
+
+* ``NetConfig`` (hidden widths, activation, batch size) and ``LoopConfig``
+  (steps, envs, buffers, chunking): static, they fix array shapes;
+* ``RunOptions``: host-side options (evaluation and checkpoint cadence, episode
+  length, physics backend);
+* the agent's hyperparameters (learning rates, γ, ε, ν₀, ...): pytree leaves,
+  so ``--sweep key=v1,v2`` vmaps one compiled program over seeds × values.
+
+Per-task defaults come from the thesis where it gives them (Table 3.2, §4.3.2)
+and are marked as jsrl's own choice where it does not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any, Callable
+
+from jsrl.agents.sac import NetConfig, make_sac
+from jsrl.agents.sac_lag import make_sac_lag
+from jsrl.train.loop import LoopConfig
+
+
+class ConfigError(ValueError):
+    """Bad user input; the CLI prints it as one line and exits with status 2."""
+
+
+# name -> (factory(net_cfg, spec) -> Agent, one-line description)
+ALGOS: dict[str, tuple[Callable, str]] = {
+    "sac": (make_sac, "SACv2 with automatic temperature (Eq. 2.26-2.33); ignores cost"),
+    "sac_lag": (make_sac_lag, "SACv2-Lag: Lagrangian of Eq. 3.2, dual step on nu (Eq. 3.11)"),
+}
+
+# Per-task hyperparameter defaults. Table 3.2 gives (epsilon, nu0) only for
+# some tasks; Table 4.2 gives gamma_c = 0.5 for cheetah_noflip.
+TASK_HPARAMS: dict[str, dict[str, float]] = {
+    "humanoid_velocity": {"epsilon": 0.4, "nu0": 10.0},  # Table 3.2
+    "cheetah_noflip": {"gamma_c": 0.5},  # Table 4.2
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """Host-side options of a run."""
+
+    backend: str = "mjx"  # physics pipeline: mjx | generalized | positional | spring
+    episode_length: int = 1000  # time limit (thesis: 1000 steps)
+    eval_every: int = 50_000  # env steps between deterministic evaluations (0: only at the end)
+    checkpoint_every: int = 100_000  # env steps between checkpoints (0: only at the end)
+    seed: int = 0  # seed of run 0; run i uses seed + i
+
+
+@dataclasses.dataclass
+class RunConfig:
+    algo: str
+    env: str
+    seeds: int
+    net: NetConfig
+    loop: LoopConfig
+    options: RunOptions
+    hparams: dict[str, float]
+    sweep: tuple[str, tuple[float, ...]] | None = None
+
+    @property
+    def num_runs(self) -> int:
+        return self.seeds * (len(self.sweep[1]) if self.sweep else 1)
+
+    def to_json(self) -> dict:
+        return {
+            "algo": self.algo,
+            "env": self.env,
+            "seeds": self.seeds,
+            "net": dataclasses.asdict(self.net),
+            "loop": dataclasses.asdict(self.loop),
+            "options": dataclasses.asdict(self.options),
+            "hparams": dict(self.hparams),
+            "sweep": {"key": self.sweep[0], "values": list(self.sweep[1])} if self.sweep else None,
+        }
+
+    @classmethod
+    def from_json(cls, d: dict) -> "RunConfig":
+        net = dict(d["net"])
+        net["hidden"] = tuple(net["hidden"])
+        sweep = (d["sweep"]["key"], tuple(d["sweep"]["values"])) if d.get("sweep") else None
+        return cls(d["algo"], d["env"], int(d["seeds"]), NetConfig(**net), LoopConfig(**d["loop"]),
+                   RunOptions(**d["options"]), dict(d["hparams"]), sweep)
+
+
+def _convert(key: str, text: str, default: Any) -> Any:
+    """Parse ``text`` to the type of ``default``; raise ConfigError on mismatch."""
+    try:
+        if isinstance(default, bool):
+            if text.lower() in ("1", "true", "yes"):
+                return True
+            if text.lower() in ("0", "false", "no"):
+                return False
+            raise ValueError
+        if isinstance(default, int):
+            value = float(text)
+            if value != int(value):
+                raise ValueError
+            return int(value)
+        if isinstance(default, float):
+            return float(text)
+        if isinstance(default, tuple):
+            return tuple(int(x) for x in text.split(",") if x.strip())
+        return type(default)(text)
+    except ValueError:
+        kind = "a comma-separated list of integers" if isinstance(default, tuple) else type(default).__name__
+        raise ConfigError(f"--set {key}={text}: expected {kind}") from None
+
+
+def settable_keys(algo: str) -> dict[str, str]:
+    """Every key ``--set`` accepts for ``algo`` -> the group it belongs to."""
+    keys = {f.name: "net" for f in dataclasses.fields(NetConfig)}
+    keys.update({f.name: "loop" for f in dataclasses.fields(LoopConfig)})
+    keys.update({f.name: "options" for f in dataclasses.fields(RunOptions)})
+    keys.update({k: "hparams" for k in default_hparams(algo)})
+    return keys
+
+
+def default_hparams(algo: str, env: str | None = None) -> dict[str, float]:
+    factory, _ = ALGOS[algo]
+    from jsrl.agents.base import Spec
+
+    hp = dict(factory(NetConfig(hidden=(1,)), Spec(1, 1)).hparams)
+    for k, v in TASK_HPARAMS.get(env or "", {}).items():
+        if k in hp:
+            hp[k] = v
+    return hp
+
+
+def build_config(
+    algo: str,
+    env: str,
+    seeds: int,
+    sets: list[str] | None = None,
+    sweep: str | None = None,
+    env_names: tuple[str, ...] = (),
+    **overrides: Any,
+) -> RunConfig:
+    """Validate user input and resolve defaults; raises ConfigError with one clear line."""
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algorithm {algo!r}; choose from: {', '.join(sorted(ALGOS))}")
+    if env_names and env not in env_names:
+        raise ConfigError(f"unknown environment {env!r}; choose from: {', '.join(env_names)}")
+    if seeds < 1:
+        raise ConfigError(f"--seeds must be a positive integer, got {seeds}")
+    groups: dict[str, dict[str, Any]] = {
+        "net": dataclasses.asdict(NetConfig()),
+        "loop": dataclasses.asdict(LoopConfig()),
+        "options": dataclasses.asdict(RunOptions()),
+        "hparams": default_hparams(algo, env),
+    }
+    groups["net"]["hidden"] = tuple(groups["net"]["hidden"])
+    keys = settable_keys(algo)
+    assignments = []
+    for item in sets or []:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        assignments.append(item.split("=", 1))
+    for key, value in overrides.items():
+        if value is not None:
+            assignments.append((key, str(value)))
+    for key, text in assignments:
+        key = key.strip()
+        if key not in keys:
+            raise ConfigError(f"unknown setting {key!r} for {algo}; valid: {', '.join(sorted(keys))}")
+        group = groups[keys[key]]
+        group[key] = _convert(key, text.strip(), group[key])
+    sweep_spec = None
+    if sweep:
+        if "=" not in sweep:
+            raise ConfigError(f"--sweep expects key=v1,v2,..., got {sweep!r}")
+        key, text = sweep.split("=", 1)
+        key = key.strip()
+        if keys.get(key) != "hparams":
+            raise ConfigError(
+                f"--sweep {key}: only hyperparameters can be swept without recompiling; "
+                f"choose from: {', '.join(sorted(groups['hparams']))}"
+            )
+        values = tuple(_convert(key, v.strip(), 0.0) for v in text.split(",") if v.strip())
+        if not values:
+            raise ConfigError(f"--sweep {key}: no values given")
+        sweep_spec = (key, values)
+    try:
+        loop = LoopConfig(**groups["loop"])
+        loop.validate()
+        net = NetConfig(**groups["net"])
+        if not net.hidden or min(net.hidden) < 1 or net.batch_size < 1:
+            raise ValueError("hidden widths and batch_size must be positive")
+        options = RunOptions(**groups["options"])
+        if options.episode_length < 1:
+            raise ValueError("episode_length must be >= 1")
+        if options.eval_every < 0 or options.checkpoint_every < 0:
+            raise ValueError("eval_every and checkpoint_every must be >= 0")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    if loop.total_steps < loop.chunk_steps:
+        loop = dataclasses.replace(loop, chunk_steps=max(loop.num_envs, loop.total_steps // loop.num_envs * loop.num_envs))
+    return RunConfig(algo, env, seeds, net, loop, options, groups["hparams"], sweep_spec)
+
+
+def dump(cfg: RunConfig) -> str:
+    return json.dumps(cfg.to_json(), indent=2, sort_keys=True)

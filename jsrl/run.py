@@ -1,0 +1,90 @@
+"""Command line: ``python -m jsrl.run --algo A --env E --seeds N [...]``.
+
+Trains N seeds (× sweep values) in one compiled, vmapped program and writes a
+run directory (``runs/<env>/<algo>/<timestamp>/`` unless ``--out``):
+``config.json``, ``metrics.csv``/``metrics.jsonl``, ``tb/`` TensorBoard
+events, ``checkpoints/`` (orbax) and ``summary.json``.
+
+Bad input prints one ``error:`` line on stderr and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from jsrl.config import ALGOS, ConfigError, build_config
+
+
+def _env_help() -> str:
+    from jsrl.envs import TASK_TABLE
+
+    lines = ["tasks:"]
+    for t in TASK_TABLE:
+        lines.append(f"  {t['name']:<20} violation: {t['violation']}")
+    return "\n".join(lines)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, no usage dump
+        sys.stderr.write(f"error: {message} (see --help)\n")
+        sys.exit(2)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def make_parser() -> argparse.ArgumentParser:
+    algos = "\n".join(f"  {k:<20} {v[1]}" for k, v in sorted(ALGOS.items()))
+    p = _Parser(
+        prog="python -m jsrl.run",
+        description="Train safe-RL agents end to end in JAX (seeds are vmapped in one compiled program).",
+        epilog=f"algorithms:\n{algos}\n\n{_env_help()}\n\n"
+        "--set accepts every field of NetConfig, LoopConfig, RunOptions and the agent's hyperparameters\n"
+        "(see config.json of any run); --sweep only hyperparameters (no recompile).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--algo", help="algorithm (see below)")
+    p.add_argument("--env", help="task (see below)")
+    p.add_argument("--seeds", type=_positive_int, default=1, help="number of seeds (vmapped)")
+    p.add_argument("--steps", type=_positive_int, help="env steps per seed (LoopConfig.total_steps)")
+    p.add_argument("--num-envs", type=_positive_int, help="parallel envs per seed")
+    p.add_argument("--backend", help="physics pipeline: mjx (default) | generalized | positional | spring")
+    p.add_argument("--out", help="run directory (default runs/<env>/<algo>/<timestamp>)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
+    p.add_argument("--sweep", metavar="KEY=V1,V2,...", help="vmap over values of one hyperparameter")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        from jsrl.train import runner
+
+        if args.resume:
+            cfg = runner.load_run_config(args.resume)
+            return runner.run(cfg, run_dir=args.resume, resume=True)
+        if not args.algo or not args.env:
+            raise ConfigError("--algo and --env are required (or --resume DIR)")
+        from jsrl.envs import ENV_NAMES
+
+        cfg = build_config(
+            args.algo, args.env, args.seeds, args.set, args.sweep, env_names=ENV_NAMES,
+            total_steps=args.steps, num_envs=args.num_envs, backend=args.backend,
+        )
+        return runner.run(cfg, run_dir=args.out)
+    except ConfigError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

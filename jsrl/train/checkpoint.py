@@ -1,0 +1,91 @@
+"""Checkpoints of the full (all-runs) train state with orbax, for exact resume.
+
+A checkpoint holds every leaf of the batched :class:`TrainState` (agent,
+envs, replay buffers, RNG keys) plus a small JSON record (the chunk index it
+was taken after, env steps, a config fingerprint). Orbax writes each step to a
+temporary directory and renames it when complete, so a crash mid-write leaves
+the previous checkpoint intact and loadable.
+
+Leaves are stored as a flat list and restored into the tree structure of a
+freshly built state, so any registered pytree (Flax structs, Brax states)
+round-trips without orbax needing to know its classes.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def _manager(directory: str, max_to_keep: int = 2, create: bool = True) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=max_to_keep, create=create, enable_async_checkpointing=False
+    )
+    return ocp.CheckpointManager(os.path.abspath(directory), options=options, item_names=("state", "meta"))
+
+
+class Checkpointer:
+    def __init__(self, directory: str, max_to_keep: int = 2):
+        self.directory = directory
+        self._mngr = _manager(directory, max_to_keep)
+
+    def save(self, step: int, state, meta: dict) -> None:
+        leaves = {f"{i:05d}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))}
+        self._mngr.save(
+            step,
+            args=ocp.args.Composite(state=ocp.args.StandardSave(leaves), meta=ocp.args.JsonSave(meta)),
+            force=True,
+        )
+        self._mngr.wait_until_finished()
+
+    def close(self) -> None:
+        self._mngr.close()
+
+
+def latest_step(directory: str) -> int | None:
+    if not os.path.isdir(directory):
+        return None
+    mngr = _manager(directory, create=False)
+    try:
+        return mngr.latest_step()
+    finally:
+        mngr.close()
+
+
+def restore(directory: str, template, step: int | None = None):
+    """Restore ``(state, meta)``; ``template`` is a state (or its ``eval_shape``) of the same structure."""
+    if not os.path.isdir(directory):
+        raise CheckpointError(f"no checkpoint directory at {directory}")
+    mngr = _manager(directory, create=False)
+    try:
+        step = mngr.latest_step() if step is None else step
+        if step is None:
+            raise CheckpointError(f"no complete checkpoint in {directory}")
+        leaves_t, treedef = jax.tree_util.tree_flatten(template)
+        abstract = {f"{i:05d}": jax.ShapeDtypeStruct(x.shape, x.dtype) for i, x in enumerate(leaves_t)}
+        try:
+            out = mngr.restore(
+                step,
+                args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()),
+            )
+        except Exception as e:  # orbax raises many types for damaged files
+            raise CheckpointError(f"checkpoint {step} in {directory} is unreadable: {type(e).__name__}: {e}") from None
+        stored = out["state"]
+        if len(stored) != len(leaves_t):
+            raise CheckpointError(f"checkpoint {step} has {len(stored)} arrays, expected {len(leaves_t)}")
+        leaves = []
+        for i, t in enumerate(leaves_t):
+            x = np.asarray(stored[f"{i:05d}"])
+            if x.shape != tuple(t.shape):
+                raise CheckpointError(f"checkpoint array {i} has shape {x.shape}, expected {tuple(t.shape)}")
+            leaves.append(x)
+        return jax.tree_util.tree_unflatten(treedef, leaves), dict(out["meta"]), step
+    finally:
+        mngr.close()

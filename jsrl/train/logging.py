@@ -1,0 +1,152 @@
+"""Host-side logging: per-run CSV/JSONL rows, TensorBoard events, progress line.
+
+Nothing here runs inside ``jit``. One row per (run, chunk): the run index,
+its seed and sweep value, env steps, the chunk's training metrics (episode
+return, violation rate, losses, α/ν/ε...) and, when an evaluation ran, the
+deterministic-policy metrics.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _scalar(x) -> float:
+    x = float(np.asarray(x))
+    return x
+
+
+class MetricsWriter:
+    """Appends rows to ``metrics.csv`` and ``metrics.jsonl`` and TensorBoard events."""
+
+    def __init__(self, run_dir: str, runs: list[dict], tensorboard: bool = True):
+        self.run_dir = run_dir
+        self.runs = runs  # per run: {"run": i, "seed": s, <sweep key>: v}
+        self.csv_path = os.path.join(run_dir, "metrics.csv")
+        self.jsonl_path = os.path.join(run_dir, "metrics.jsonl")
+        self._fields: list[str] | None = None
+        if os.path.exists(self.csv_path):
+            with open(self.csv_path, newline="") as f:
+                header = next(csv.reader(f), None)
+            self._fields = header
+        self._tb = []
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self._tb = [SummaryWriter(os.path.join(run_dir, "tb", f"run_{r['run']:03d}")) for r in runs]
+
+    def truncate_after(self, env_steps: int) -> None:
+        """Drop rows written after ``env_steps`` (they belong to chunks a crash lost)."""
+        for path in (self.csv_path, self.jsonl_path):
+            if not os.path.exists(path):
+                continue
+            with open(path) as f:
+                lines = f.readlines()
+            if path.endswith(".csv"):
+                header, body = lines[:1], lines[1:]
+                reader = csv.DictReader(lines)
+                kept = [line for line, row in zip(body, reader) if int(row["env_steps"]) <= env_steps]
+                lines = header + kept
+            else:
+                lines = [ln for ln in lines if ln.strip() and json.loads(ln)["env_steps"] <= env_steps]
+            tmp = path + ".tmp"
+            with open(tmp, "w") as f:
+                f.writelines(lines)
+            os.replace(tmp, path)
+
+    def write(self, env_steps: int, metrics: dict, extra: dict) -> list[dict]:
+        """``metrics``: name -> array over runs. Returns the rows written."""
+        rows = []
+        for i, run in enumerate(self.runs):
+            row = {**run, "env_steps": int(env_steps)}
+            row.update({k: _scalar(v) for k, v in extra.items()})
+            row.update({k: _scalar(v[i]) for k, v in sorted(metrics.items())})
+            rows.append(row)
+        if self._fields is None:
+            self._fields = list(rows[0].keys())
+            with open(self.csv_path, "w", newline="") as f:
+                csv.writer(f).writerow(self._fields)
+        with open(self.csv_path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self._fields, extrasaction="ignore", restval="")
+            for row in rows:
+                writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
+        with open(self.jsonl_path, "a") as f:
+            for row in rows:
+                f.write(json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                                    for k, v in row.items()}) + "\n")
+        for tb, row in zip(self._tb, rows):
+            for k, v in row.items():
+                if k not in self.runs[0] and k != "env_steps" and isinstance(v, float) and math.isfinite(v):
+                    tb.add_scalar(k, v, env_steps)
+            tb.flush()
+        return rows
+
+    def close(self) -> None:
+        for tb in self._tb:
+            tb.close()
+
+
+def _fmt_time(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "--:--:--"
+    s = int(seconds)
+    return f"{s // 3600:02d}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def _mean(values) -> float:
+    arr = np.asarray(values, dtype=float)
+    arr = arr[np.isfinite(arr)]
+    return float(arr.mean()) if arr.size else float("nan")
+
+
+class Progress:
+    """One live status line (carriage-return updated on a terminal, one line per chunk otherwise)."""
+
+    def __init__(self, label: str, total_steps: int, start_steps: int = 0, stream=sys.stderr):
+        self.label = label
+        self.total = total_steps
+        self.start_steps = start_steps
+        self.t0 = time.time()
+        self.stream = stream
+        self.tty = stream.isatty()
+
+    def update(self, env_steps: int, metrics: dict, eval_metrics: dict | None = None) -> str:
+        elapsed = time.time() - self.t0
+        done = env_steps - self.start_steps
+        sps = done / elapsed if elapsed > 0 else float("nan")
+        eta = (self.total - env_steps) / sps if sps > 0 else float("inf")
+        parts = [
+            f"[{self.label}] {env_steps:,}/{self.total:,} steps ({100 * env_steps / self.total:.0f}%)",
+            f"{sps:,.0f} steps/s/run",
+            f"ETA {_fmt_time(eta)}",
+            f"return {_mean(metrics['episode_return']):.1f}",
+            f"viol {_mean(metrics['violation_rate']):.3f}",
+        ]
+        if eval_metrics:
+            parts.append(f"eval {_mean(eval_metrics['eval_return']):.1f}/{_mean(eval_metrics['eval_violation_rate']):.2f}")
+        for k in ("alpha", "nu", "epsilon", "lam", "delta"):
+            if k in metrics:
+                parts.append(f"{k} {_mean(metrics[k]):.3g}")
+        line = " | ".join(parts)
+        if self.tty:
+            self.stream.write("\r" + line[:200].ljust(200))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+        return line
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+    def steps_per_second(self, env_steps: int) -> float:
+        elapsed = time.time() - self.t0
+        return (env_steps - self.start_steps) / elapsed if elapsed > 0 else float("nan")

@@ -1,0 +1,227 @@
+"""The host loop: compile the seed-vmapped chunk once, run it, do all IO between chunks.
+
+Runs are the flattened (sweep value × seed) axis: run ``r = j * seeds + i``
+has seed ``options.seed + i`` and sweep value ``values[j]``. The same seed
+gets the same PRNG key under every sweep value (common random numbers), so a
+sweep compares values, not luck.
+
+Exit codes of :func:`run`: 0 done, 3 a loss became NaN/inf (the run stops
+before writing a checkpoint of the bad state), 130 interrupted (a checkpoint
+of the last completed chunk is written first).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jsrl.agents.base import Spec
+from jsrl.config import ALGOS, ConfigError, RunConfig, dump
+from jsrl.train import checkpoint as ckpt
+from jsrl.train.logging import MetricsWriter, Progress
+from jsrl.train.loop import make_train
+
+EXIT_NONFINITE = 3
+EXIT_INTERRUPTED = 130
+
+
+def build_env(name: str, backend: str, episode_length: int):
+    from jsrl.envs import make_env
+
+    try:
+        return make_env(name, backend=backend, episode_length=episode_length)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def run_table(cfg: RunConfig) -> list[dict]:
+    values = cfg.sweep[1] if cfg.sweep else (None,)
+    runs = []
+    for j, v in enumerate(values):
+        for i in range(cfg.seeds):
+            row = {"run": j * cfg.seeds + i, "seed": cfg.options.seed + i}
+            if cfg.sweep:
+                row[cfg.sweep[0]] = v
+            runs.append(row)
+    return runs
+
+
+def batched_hparams(cfg: RunConfig, runs: list[dict]) -> dict:
+    hp = {k: np.full((len(runs),), v, np.float32) for k, v in cfg.hparams.items()}
+    if cfg.sweep:
+        hp[cfg.sweep[0]] = np.asarray([r[cfg.sweep[0]] for r in runs], np.float32)
+    return {k: jnp.asarray(v) for k, v in hp.items()}
+
+
+def default_run_dir(cfg: RunConfig) -> str:
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return os.path.join("runs", cfg.env, cfg.algo, stamp)
+
+
+def _crossed(prev_steps: int, steps: int, every: int) -> bool:
+    return every > 0 and prev_steps // every != steps // every
+
+
+def _nonfinite_losses(metrics: dict) -> list[tuple[str, int]]:
+    """(loss name, run) pairs whose chunk-mean loss is NaN/inf (chunks without updates are skipped)."""
+    bad = []
+    updated = np.asarray(metrics["updates"]) > 0
+    for k, v in metrics.items():
+        if k.endswith("_loss"):
+            arr = np.asarray(v)
+            for r in np.flatnonzero(updated & ~np.isfinite(arr)):
+                bad.append((k, int(r)))
+    return bad
+
+
+def summarize(cfg: RunConfig, runs: list[dict], last_train: dict, last_eval: dict) -> dict:
+    per_run = []
+    for i, run in enumerate(runs):
+        per_run.append({
+            **run,
+            "final_eval_return": float(last_eval["eval_return"][i]),
+            "final_eval_violation_rate": float(last_eval["eval_violation_rate"][i]),
+            "final_train_return": float(last_train["episode_return"][i]),
+            "final_train_violation_rate": float(last_train["violation_rate"][i]),
+            "cum_violations": float(last_train["cum_violations"][i]),
+            "cum_episodes": float(last_train["cum_episodes"][i]),
+        })
+    groups = {}
+    key = cfg.sweep[0] if cfg.sweep else None
+    for row in per_run:
+        groups.setdefault(row.get(key) if key else "all", []).append(row)
+    aggregate = {}
+    for g, rows in groups.items():
+        agg = {}
+        for m in ("final_eval_return", "final_eval_violation_rate", "final_train_return",
+                  "final_train_violation_rate", "cum_violations"):
+            vals = np.asarray([r[m] for r in rows], float)
+            vals = vals[np.isfinite(vals)]
+            agg[m] = {"mean": float(vals.mean()) if vals.size else None,
+                      "std": float(vals.std()) if vals.size else None, "n": int(vals.size)}
+        aggregate[str(g)] = agg
+    return {"algo": cfg.algo, "env": cfg.env, "sweep_key": key, "runs": per_run, "aggregate": aggregate}
+
+
+def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream=sys.stderr) -> int:
+    run_dir = run_dir or default_run_dir(cfg)
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        f.write(dump(cfg))
+    env = build_env(cfg.env, cfg.options.backend, cfg.options.episode_length)
+    agent = ALGOS[cfg.algo][0](cfg.net, Spec(env.observation_size, env.action_size))
+    trainer = make_train(env, agent, cfg.loop)
+    runs = run_table(cfg)
+    hp = batched_hparams(cfg, runs)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+
+    init_all = jax.jit(jax.vmap(trainer.init))
+    chunk_all = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
+    eval_all = jax.jit(jax.vmap(trainer.evaluate))
+
+    loop = cfg.loop
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    writer = MetricsWriter(run_dir, runs)
+    start_chunk = 0
+    t_compile = time.time()
+    if resume:
+        template = jax.eval_shape(init_all, keys, hp)
+        state, meta, step = ckpt.restore(ckpt_dir, template)
+        state = jax.tree_util.tree_map(jnp.asarray, state)
+        start_chunk = int(meta["chunk"])
+        writer.truncate_after(start_chunk * loop.chunk_steps)
+        print(f"resumed from checkpoint at {step:,} env steps", file=stream)
+    else:
+        state = init_all(keys, hp)
+    checkpointer = ckpt.Checkpointer(ckpt_dir)
+    total = loop.num_chunks * loop.chunk_steps
+    label = f"{cfg.env}/{cfg.algo} x{len(runs)}"
+    progress = Progress(label, total, start_chunk * loop.chunk_steps, stream)
+    last_train, last_eval = None, None
+    compile_s = None
+    status = 0
+    c = start_chunk
+    try:
+        for c in range(start_chunk, loop.num_chunks):
+            t_chunk = time.time()
+            new_state, metrics = chunk_all(state, c * loop.chunk_iters)
+            metrics = jax.device_get(metrics)
+            if compile_s is None:
+                compile_s = time.time() - t_compile
+            bad = _nonfinite_losses(metrics)
+            if bad:
+                name, r = bad[0]
+                last = ckpt.latest_step(ckpt_dir)
+                where = f"last good checkpoint: {ckpt_dir} at {last:,} env steps" if last is not None else "no checkpoint was written yet"
+                stream.write(f"\nerror: non-finite {name} in run {r} (seed {runs[r]['seed']}) "
+                             f"during env steps {c * loop.chunk_steps:,}-{(c + 1) * loop.chunk_steps:,}; "
+                             f"stopping ({where})\n")
+                status = EXIT_NONFINITE
+                break
+            state = new_state
+            steps = (c + 1) * loop.chunk_steps
+            prev = c * loop.chunk_steps
+            final = c + 1 == loop.num_chunks
+            eval_metrics = None
+            if final or _crossed(prev, steps, cfg.options.eval_every):
+                eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, c))(keys)
+                eval_metrics = jax.device_get(eval_all(state, eval_keys))
+                last_eval = eval_metrics
+            sps = loop.chunk_steps / (time.time() - t_chunk)
+            extra = {"chunk_steps_per_s": sps}
+            writer.write(steps, {**metrics, **(eval_metrics or {})}, extra)
+            progress.update(steps, metrics, eval_metrics)
+            last_train = metrics
+            if final or _crossed(prev, steps, cfg.options.checkpoint_every):
+                checkpointer.save(steps, state, {"chunk": c + 1, "env_steps": steps})
+    except KeyboardInterrupt:
+        done = c * loop.chunk_steps
+        if c > start_chunk or resume:
+            checkpointer.save(done, state, {"chunk": c, "env_steps": done})
+        stream.write(f"\ninterrupted: checkpoint at {done:,} env steps in {ckpt_dir}; continue with --resume {run_dir}\n")
+        status = EXIT_INTERRUPTED
+    finally:
+        progress.close()
+        writer.close()
+        checkpointer.close()
+    if status == 0 and last_train is not None:
+        summary = summarize(cfg, runs, last_train, last_eval)
+        summary["wall_s"] = time.time() - t_compile
+        summary["first_chunk_s_incl_compile"] = compile_s
+        summary["env_steps_per_run"] = total
+        with open(os.path.join(run_dir, "summary.json"), "w") as f:
+            json.dump(summary, f, indent=2, default=lambda x: None if isinstance(x, float) and math.isnan(x) else x)
+        for g, agg in summary["aggregate"].items():
+            r, v = agg["final_eval_return"], agg["final_eval_violation_rate"]
+            head = f"{summary['sweep_key']}={g}: " if summary["sweep_key"] else ""
+            stream.write(f"{head}eval return {r['mean']:.2f} ± {r['std']:.2f}, "
+                         f"eval violation rate {v['mean']:.3f} ± {v['std']:.3f} over {r['n']} seeds\n")
+        stream.write(f"run directory: {run_dir}\n")
+    return status
+
+
+def load_run_config(run_dir: str) -> RunConfig:
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isdir(run_dir):
+        raise ConfigError(f"--resume {run_dir}: no such directory")
+    if not os.path.isfile(path):
+        raise ConfigError(f"--resume {run_dir}: no config.json (not a jsrl run directory)")
+    try:
+        with open(path) as f:
+            cfg = RunConfig.from_json(json.load(f))
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ConfigError(f"--resume {run_dir}: config.json is corrupt ({type(e).__name__}: {e})") from None
+    if cfg.algo not in ALGOS:
+        raise ConfigError(f"--resume {run_dir}: unknown algorithm {cfg.algo!r} in config.json")
+    if ckpt.latest_step(os.path.join(run_dir, "checkpoints")) is None:
+        raise ConfigError(f"--resume {run_dir}: no complete checkpoint to resume from")
+    return cfg
+
