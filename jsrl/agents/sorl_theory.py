@@ -1,0 +1,405 @@
+"""SORL's safety theory (thesis §4.2.1–§4.2.6) as pure ``jax.numpy`` functions.
+
+Everything here is a closed-form function of a few scalars, so it jits,
+vmaps (e.g. over a sweep of Δ or λ) and differentiates. Quantities are
+returns in the units of the environment reward (discounted with γ); λ is
+dimensionless; lengths are numbers of environment steps.
+
+Conventions (the derivation's indexing depends on them)
+--------------------------------------------------------
+* ``cost`` is the per-step constraint signal of jsrl's ``SafeEnv``: the step
+  (s_t, a_t) -> s_{t+1} has c_t = 1 iff s_{t+1} is unsafe, and the safety
+  critic is trained on Q_c(s_t, a_t) = c_t + γ_c (1 - c_t) Q_c(s_{t+1}, a_{t+1})
+  (Algorithm 2 line 7). A step x steps before the violating step therefore has
+  Q_c = γ_c^x exactly (Assumption 3). With this convention Lemma 1's bound
+  Q_c(s_t, a_t) >= γ_c^(H*-t) holds for the whole trajectory that starts at the
+  decision state s_0 = s with an unsafe action a' (s_1 irrecoverable, so the
+  violating step has index x <= H* by Assumption 1), which is what Theorem 1
+  needs. With the literal state-cost form of Eq. 2.35 (Q_c(s, a) includes
+  c(s) of the current state) the same trajectory only gives γ_c^(H*+1-t): the
+  thesis' exponent is then off by one, and a caller using that convention must
+  pass ``horizon = H* + 1``. ``tests/test_sorl_theory.py`` checks both.
+* ``x = |τ|`` is the number of shaped (non-penalised) steps before the
+  violating step; the violating step and every step after it (absorbing, as in
+  Eq. 4.10) pay -C.
+
+Discrepancies with the thesis, and what is implemented instead
+--------------------------------------------------------------
+1. Eq. 4.12 takes logarithms of two negative numbers: λγ_c^H r_max ln(γ/γ_c) /
+   (1 - γ/γ_c) < 0 for every γ ≠ γ_c, and (r_max + C) ln γ / (1 - γ) < 0.
+   Their ratio is positive; :func:`uwc_stationary_point` uses the log of it.
+2. Eq. 4.12 floors the stationary point. R_uwc is unimodal in x, so the integer
+   maximiser is the floor *or* the ceiling (clipped to [1, H*]); the floor is
+   wrong for a large share of parameters. :func:`uwc_length` compares both.
+3. Eq. 4.11's closed form divides by 1 - γ/γ_c, so it is undefined at
+   γ = γ_c; the limit (Σ_{t<x} (γ/γ_c)^t -> x) is used there.
+4. Eq. 4.10's per-step bound [1 - λQ_c] r_max and Eq. 4.14's per-step bound
+   λγ_c r_min are the extreme values of the shaped reward r̂ only while
+   λγ_c <= 1. Otherwise r = 0 gives r̂ = 0 > [1 - λγ_c^(H*-t)] r_max on an unsafe
+   trajectory and r = r_max gives r̂ = (1 - λγ_c) r_max, which may be below
+   λγ_c r_min, on a safe one: the thesis' Δ stops being a guarantee.
+   :func:`delta` is Eq. 4.15 as written; :func:`certified_delta` uses the exact
+   per-step extremes and is a guarantee for every λ > 0; both agree whenever
+   λγ_c <= 1. :func:`validate_guarantee_regime` is the host-side check.
+5. Consequently |τ*_uwc| < H* (Eq. 4.12's interior case, §4.2.6's "almost all
+   cases") happens only when λ r_max γ_c >= r_max + C, which needs λγ_c > 1:
+   inside the regime where Theorem 1 is valid |τ*_uwc| = H* always and Δ is
+   exactly linear in λ.
+6. Eq. 4.12's domain [1, H*] omits x = 0 (a' violates at once, return
+   -C/(1-γ)). It is dominated by x = 1 whenever λγ_c^H* r_max <= r_max + C,
+   which holds for λγ_c <= 1, so it is omitted here too.
+7. Eq. 4.7 gives -C whenever s_{t+1} is not in S_safe, i.e. also on entering an
+   (unobservable) irrecoverable state; Algorithm 2 lines 10-14 and Eq. 4.1 use
+   the violation signal. :func:`shaped_reward` follows Algorithm 2. On safe
+   steps Eq. 4.6, Eq. 4.21 and Algorithm 2 agree (Eq. 4.6 puts r = 0 in the
+   first branch, Algorithm 2 in the second; both give 0 there):
+   r̂ = max(r, 0) - λ ĉ |r|.
+
+Validation
+----------
+Every public function checks its assumptions with :func:`validate_params`
+(raising ``ValueError``) when all its inputs are concrete (Python numbers,
+NumPy or non-traced JAX arrays). Under ``jit``/``vmap``/``grad`` the inputs are
+tracers and no check runs; call :func:`validate_params` on the host first.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_SERIES_EPS = 1e-4  # below this |log ratio|, geometric sums use their Taylor series
+
+
+class TheoryParams(NamedTuple):
+    """The scalars of Theorem 1 (a pytree: each leaf may be an array for sweeps).
+
+    r_min, r_max: bounds of the environment reward (Assumption 2: r_min < 0 < r_max).
+    gamma: reward discount γ in (0, 1).
+    gamma_c: safety-critic discount γ_c (γ_safe in §4.2.4) in (0, 1).
+    horizon: H*, a positive integer (Assumption 1; see the module's conventions).
+    C: terminal cost; must satisfy Eq. 4.2, C > c_lower_bound(...).
+    """
+
+    r_min: jax.Array | float
+    r_max: jax.Array | float
+    gamma: jax.Array | float
+    gamma_c: jax.Array | float
+    horizon: jax.Array | int
+    C: jax.Array | float
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _concrete(*trees) -> bool:
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(trees))
+
+
+def _np(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def _require(ok, message: str) -> None:
+    if not np.all(ok):
+        raise ValueError(message)
+
+
+def _validate_basic(r_min, r_max, gamma, horizon, gamma_c=0.5) -> None:
+    r_min, r_max, gamma, gamma_c, horizon = map(_np, (r_min, r_max, gamma, gamma_c, horizon))
+    _require(np.isfinite([r_min.sum(), r_max.sum(), gamma.sum(), gamma_c.sum()]),
+             "sorl_theory: r_min, r_max, gamma, gamma_c must be finite")
+    _require(r_min < 0, f"sorl_theory: Assumption 2 needs r_min < 0, got r_min={r_min}")
+    _require(r_max > 0, f"sorl_theory: Assumption 2 needs r_max > 0, got r_max={r_max}")
+    _require((gamma > 0) & (gamma < 1), f"sorl_theory: need 0 < gamma < 1, got gamma={gamma}")
+    _require((gamma_c > 0) & (gamma_c < 1),
+             f"sorl_theory: need 0 < gamma_c < 1, got gamma_c={gamma_c}")
+    _require((horizon >= 1) & (horizon == np.round(horizon)),
+             f"sorl_theory: horizon H* must be an integer >= 1, got {horizon}")
+
+
+def validate_params(params: TheoryParams, lam=None) -> None:
+    """Raise ``ValueError`` unless ``params`` (and ``lam`` if given) meet Theorem 1's assumptions.
+
+    Checks r_min < 0 < r_max (Assumption 2), 0 < γ < 1, 0 < γ_c < 1, H* an
+    integer >= 1 (Assumption 1), C > (r_max - r_min)/γ^H* - r_max (Eq. 4.2) and
+    λ > 0 (§4.2.3). Host-side: inputs must be concrete (not traced).
+    """
+    _validate_basic(params.r_min, params.r_max, params.gamma, params.horizon, params.gamma_c)
+    r_min, r_max, gamma, horizon = map(_np, (params.r_min, params.r_max, params.gamma, params.horizon))
+    bound = (r_max - r_min) / gamma**horizon - r_max  # Eq. 4.2 in float64, on the host
+    C = _np(params.C)
+    _require(np.isfinite(C) & (C > bound),
+             f"sorl_theory: Eq. 4.2 needs C > (r_max - r_min)/gamma^H* - r_max = {bound}, got C={C}")
+    if lam is not None:
+        lam = _np(lam)
+        _require(np.isfinite(lam) & (lam > 0), f"sorl_theory: need lambda > 0, got {lam}")
+
+
+def validate_guarantee_regime(params: TheoryParams, lam) -> None:
+    """Raise ``ValueError`` unless λγ_c <= 1, where the thesis' Δ (Eq. 4.15) is a guarantee.
+
+    Eq. 4.10/4.14 bound the shaped reward per step by [1 - λQ_c] r_max and
+    λγ_c r_min; both are the true extremes only for λγ_c <= 1 (module note 4).
+    Outside it use :func:`certified_delta`. Host-side, concrete inputs only.
+    """
+    validate_params(params, lam)
+    lam_gc = _np(lam) * _np(params.gamma_c)
+    _require(lam_gc <= 1, f"sorl_theory: Eq. 4.15 is a guarantee only for lambda*gamma_c <= 1, "
+                          f"got {lam_gc}; use certified_delta")
+
+
+def _maybe_validate(params: TheoryParams, lam=None) -> None:
+    if _concrete(params, lam):
+        validate_params(params, lam)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _geometric_sum(log_ratio, n):
+    """Σ_{t=0}^{n-1} exp(t·log_ratio), also for non-integer n; exact limit n at log_ratio = 0."""
+    small = jnp.abs(log_ratio) < _SERIES_EPS
+    safe = jnp.where(small, 1.0, log_ratio)
+    exact = jnp.expm1(n * safe) / jnp.expm1(safe)
+    series = n + log_ratio * n * (n - 1) / 2 + log_ratio**2 * n * (n - 1) * (2 * n - 1) / 12
+    return jnp.where(small, series, exact)
+
+
+def _log_rho(p: TheoryParams):
+    return jnp.log(p.gamma) - jnp.log(p.gamma_c)
+
+
+def _reward_sum(p: TheoryParams, lam, x):
+    """Σ_{t=0}^{x-1} γ^t [1 - λγ_c^(H*-t)] r_max (the first sum of Eq. 4.11's first line)."""
+    gc_h = jnp.exp(p.horizon * jnp.log(p.gamma_c))
+    return p.r_max * (_geometric_sum(jnp.log(p.gamma), x)
+                      - lam * gc_h * _geometric_sum(_log_rho(p), x))
+
+
+def _penalty_tail(p: TheoryParams, x):
+    """Σ_{t=x}^{∞} γ^t (-C) = -C γ^x / (1 - γ)."""
+    return -p.C * jnp.exp(x * jnp.log(p.gamma)) / (1 - p.gamma)
+
+
+# --------------------------------------------------------------------------- Eq. 4.2
+
+
+def c_lower_bound(r_min, r_max, gamma, horizon):
+    """Eq. 4.2: the terminal cost C must exceed (r_max - r_min) / γ^H* - r_max.
+
+    Meaning (the reward-penalty MDP of Eq. 4.1, -C paid from the first unsafe
+    state on, forever): with C above this bound every trajectory that violates
+    within x <= H* rewarded steps, whose return is at most
+    r_max (1 - γ^x)/(1 - γ) - C γ^x/(1 - γ), earns strictly less than any
+    trajectory that never violates, whose return is at least r_min/(1 - γ).
+    The binding case is x = H*; at C equal to the bound the two tie.
+    Units: reward. Assumes r_min < 0 < r_max, 0 < γ < 1, integer H* >= 1
+    (raises ``ValueError`` for concrete inputs that break them).
+    """
+    if _concrete(r_min, r_max, gamma, horizon):
+        _validate_basic(r_min, r_max, gamma, horizon)
+    return (r_max - r_min) * jnp.exp(-horizon * jnp.log(gamma)) - r_max
+
+
+# --------------------------------------------------------------------------- Eq. 4.11
+
+
+def uwc_return(params: TheoryParams, lam, x):
+    """Eq. 4.11: R_uwc(x), the upper bound on the shaped return of an unsafe trajectory.
+
+    R_uwc(x) = Σ_{t=0}^{x-1} γ^t [1 - λγ_c^(H*-t)] r_max + Σ_{t=x}^{∞} γ^t (-C)
+             = (r_max/(1-γ) - λγ_c^H* r_max/(1-γ/γ_c)) - (r_max + C) γ^x/(1-γ)
+               + λγ_c^H* r_max/(1-γ/γ_c) (γ/γ_c)^x.
+    It is evaluated as the two geometric sums (no cancellation between the
+    O(C/(1-γ)) terms of the closed form), with the γ = γ_c limit handled
+    (module note 3); x may be any real (its continuous extension) but the
+    bound is about integers 1 <= x <= H*. It bounds Eq. 4.10 only for λγ_c <= 1
+    (module note 4). Units: reward. ``lam`` is λ > 0.
+    """
+    _maybe_validate(params, lam)
+    return _reward_sum(params, lam, x) + _penalty_tail(params, x)
+
+
+# --------------------------------------------------------------------------- Eq. 4.12
+
+
+def uwc_stationary_point(params: TheoryParams, lam):
+    """Eq. 4.12 before flooring: the real x where dR_uwc/dx = 0.
+
+    x_c = ln[ (λγ_c^H* r_max ln(γ/γ_c)/(1-γ/γ_c)) / ((r_max + C) ln γ/(1-γ)) ] / ln γ_c,
+    the thesis' difference of logs written as the log of the (positive) ratio
+    of two negative numbers (module note 1); ln(γ/γ_c)/(1-γ/γ_c) -> -1 at
+    γ = γ_c. R_uwc increases below x_c and decreases above it (unimodal).
+    """
+    _maybe_validate(params, lam)
+    p = params
+    l = _log_rho(p)
+    small = jnp.abs(l) < _SERIES_EPS
+    safe = jnp.where(small, 1.0, l)
+    # -ln(ρ)/(1-ρ) = l / expm1(l) > 0, -> 1 at l = 0
+    neg_h = jnp.where(small, 1 - l / 2 + l**2 / 12, safe / jnp.expm1(safe))
+    log_num = jnp.log(lam) + p.horizon * jnp.log(p.gamma_c) + jnp.log(p.r_max) + jnp.log(neg_h)
+    log_den = jnp.log(p.r_max + p.C) - jnp.log1p(-p.gamma) + jnp.log(-jnp.log(p.gamma))
+    return (log_num - log_den) / jnp.log(p.gamma_c)
+
+
+def uwc_length(params: TheoryParams, lam):
+    """Eq. 4.12: |τ*_uwc| = argmax_{x ∈ {1, ..., H*}} R_uwc(x), as an integer-valued float.
+
+    R_uwc is unimodal with its real maximum at :func:`uwc_stationary_point`
+    x_c, so the integer maximiser is clip(floor(x_c)) or clip(ceil(x_c)) in
+    [1, H*]; both are evaluated and the larger R_uwc wins (ties go to the
+    shorter length). This covers the thesis' "otherwise" case (x_c outside
+    [1, H*] -> argmax over {1, H*}) and corrects its floor (module note 2).
+    Equivalently, the maximiser is the first x with λ r_max γ_c^(H*-x) >= r_max + C,
+    else H*; for λγ_c <= 1 it is always H* (module note 5).
+    """
+    _maybe_validate(params, lam)
+    x_c = uwc_stationary_point(params, lam)
+    h = jnp.asarray(params.horizon, dtype=jnp.result_type(float))
+    lo = jnp.clip(jnp.floor(x_c), 1.0, h)
+    hi = jnp.clip(jnp.ceil(x_c), 1.0, h)
+    r_lo, r_hi = uwc_return(params, lam, lo), uwc_return(params, lam, hi)
+    return jax.lax.stop_gradient(jnp.where(r_hi > r_lo, hi, lo))
+
+
+# --------------------------------------------------------------------------- Eq. 4.14, 4.15
+
+
+def safe_return_lower_bound(params: TheoryParams, lam):
+    """Eq. 4.14: λγ_c r_min / (1 - γ), the lower bound on a never-violating trajectory's shaped return.
+
+    Uses Q_c <= γ_c on safe steps and r >= r_min < 0; valid for λγ_c <= 1
+    (module note 4, see :func:`certified_delta` otherwise). Units: reward.
+    """
+    _maybe_validate(params, lam)
+    return lam * params.gamma_c * params.r_min / (1 - params.gamma)
+
+
+def delta(params: TheoryParams, lam):
+    """Eq. 4.15: Δ(λ) = λγ_c r_min/(1-γ) - R_uwc(|τ*_uwc|), the aggressiveness margin.
+
+    Theorem 1: Δ > 0 implies Q̂*(s, a) > Q̂*(s, a') for any safe a and unsafe a'
+    (Eq. 4.9 is Δ > 0 rearranged). With |τ*_uwc| = x fixed, Δ = λ S(x) - U(x) is
+    linear in λ (§4.2.6) with S(x) = γ_c^H* r_max Σ_{t<x}(γ/γ_c)^t + γ_c r_min/(1-γ)
+    and U(x) = r_max (1-γ^x)/(1-γ) - C γ^x/(1-γ); over λ it is the minimum of
+    these lines, so concave and piecewise linear. It is a guarantee only for
+    λγ_c <= 1 (module note 4). Units: reward.
+    """
+    _maybe_validate(params, lam)
+    return safe_return_lower_bound(params, lam) - uwc_return(params, lam, uwc_length(params, lam))
+
+
+def certified_delta(params: TheoryParams, lam):
+    """Theorem 1's margin with exact per-step extremes: a guarantee for every λ > 0.
+
+    The shaped reward of Eq. 4.6 with r ∈ [r_min, r_max] is at most
+    max(0, (1 - λq) r_max) when Q_c = q >= γ_c^(H*-t) (unsafe trajectory) and at
+    least min(λγ_c r_min, (1 - λγ_c) r_max) when q <= γ_c (safe trajectory).
+    The unsafe bound then increases in x, so its worst case is x = H*:
+        Δ_cert = min(λγ_c r_min, (1-λγ_c) r_max)/(1-γ)
+                 - [Σ_{t<H*} γ^t max(0, 1 - λγ_c^(H*-t)) r_max - C γ^H*/(1-γ)].
+    Equals :func:`delta` whenever λγ_c <= 1 (module note 4). Units: reward.
+    """
+    _maybe_validate(params, lam)
+    p = params
+    lam_gc = lam * p.gamma_c
+    safe_lb = jnp.minimum(lam_gc * p.r_min, (1 - lam_gc) * p.r_max) / (1 - p.gamma)
+    # terms t < m have λγ_c^(H*-t) < 1; the rest are clipped to 0
+    k0 = jnp.log(lam) / -jnp.log(p.gamma_c)
+    m = jnp.clip(jnp.ceil(p.horizon - k0), 0.0, p.horizon)
+    unsafe_ub = _reward_sum(p, lam, m) + _penalty_tail(p, p.horizon)
+    return safe_lb - unsafe_ub
+
+
+# --------------------------------------------------------------------------- Eq. 4.9 for λ
+
+
+def _slope(p: TheoryParams, x):
+    """S(x) = γ_c^H* r_max Σ_{t<x} (γ/γ_c)^t + γ_c r_min/(1 - γ): the λ-coefficient of Δ on piece x."""
+    gc_h = jnp.exp(p.horizon * jnp.log(p.gamma_c))
+    return gc_h * p.r_max * _geometric_sum(_log_rho(p), x) + p.gamma_c * p.r_min / (1 - p.gamma)
+
+
+def _offset(p: TheoryParams, x):
+    """U(x) = r_max (1 - γ^x)/(1 - γ) - C γ^x/(1 - γ), so that Δ = λ S(x) - U(x) on piece x."""
+    return p.r_max * _geometric_sum(jnp.log(p.gamma), x) + _penalty_tail(p, x)
+
+
+def lambda_for_delta(params: TheoryParams, delta_target):
+    """Eq. 4.9 / 4.15 solved for λ: the largest λ > 0 with Δ(λ) = Δ_target.
+
+    Precisely sup{λ > 0 : Δ(λ) >= Δ_target}, the most aggressive λ whose
+    margin (Eq. 4.15) is still Δ_target; Δ(λ) = Δ_target there when finite.
+    Δ is concave piecewise linear (see :func:`delta`), each piece x a line
+    λ S(x) - U(x) with S increasing in x; for large λ the piece x = 1 is active.
+    - If S(1) >= 0, Δ never decreases, the sup is +inf (NaN in the degenerate
+      S(1) = 0 with Δ_target > -U(1)).
+    - Otherwise Newton's method from the right of the largest root (start at
+      the root of piece 1) visits piece roots λ_x = (Δ_target + U(x))/S(x)
+      and ends, exactly, in at most H* steps on the active piece.
+    - NaN when no λ > 0 reaches Δ_target.
+    Inside λγ_c <= 1 the active piece is x = H*, so λ = (Δ_target + U(H*))/S(H*).
+    The answer is a guarantee only if λγ_c <= 1 (check with
+    :func:`validate_guarantee_regime`). Differentiable in ``delta_target`` and
+    ``params`` (the active piece is held fixed; the iteration is not
+    differentiated).
+    """
+    _maybe_validate(params)
+    if _concrete(delta_target):
+        _require(np.isfinite(_np(delta_target)), "sorl_theory: delta_target must be finite")
+    p = params
+    sg = jax.lax.stop_gradient
+    p0, dt0 = jax.tree.map(sg, p), sg(delta_target)
+    one = jnp.ones((), jnp.result_type(float))
+    s1 = _slope(p0, one)
+    lam0 = (dt0 + _offset(p0, one)) / jnp.where(s1 < 0, s1, -1.0)
+
+    def cond(carry):
+        i, _, _, status = carry
+        return (status == 0) & (i < p0.horizon + 2)
+
+    def body(carry):
+        i, lam, x_prev, _ = carry
+        x = uwc_length(p0, jnp.maximum(lam, 1e-30))
+        s = _slope(p0, x)
+        new = (dt0 + _offset(p0, x)) / jnp.where(s < 0, s, -1.0)
+        converged = x == x_prev
+        failed = ~converged & ((s >= 0) | ~(new > 0))
+        status = jnp.where(converged, 1, jnp.where(failed, 2, 0))
+        return i + 1, jnp.where(converged, lam, new), x, status
+
+    init_status = jnp.where(lam0 > 0, 0, 2)
+    _, _, x_star, status = jax.lax.while_loop(cond, body, (0, lam0, one, init_status))
+    ok = status == 1
+    s = _slope(p, x_star)
+    lam = (delta_target + _offset(p, x_star)) / jnp.where(ok, s, -1.0)
+    increasing = jnp.where((s1 == 0) & (dt0 > -_offset(p0, one)), jnp.nan, jnp.inf)
+    return jnp.where(s1 >= 0, increasing, jnp.where(ok, lam, jnp.nan))
+
+
+# --------------------------------------------------------------------------- Eq. 4.6-4.7
+
+
+def shaped_reward(reward, cost_estimate, cost, lam, C):
+    """Eq. 4.6-4.7 (as Algorithm 2 lines 10-14): SORL's shaped reward r̂_t.
+
+    r̂ = -C                            if the step violates (cost c_t = 1),
+    r̂ = max(r, 0) - λ ĉ |r|           otherwise, i.e. [1 - λĉ] r for r >= 0
+                                        and λ ĉ r for r < 0 (Eq. 4.6 = Eq. 4.21).
+    ``cost_estimate`` ĉ_t is the safety critic's Q_c(s_t, a_t) (max of the
+    twins, Algorithm 2 line 6), nominally in [0, 1]; it is a learned estimate,
+    so values outside [0, 1] are not rejected. ``cost`` is c_t ∈ {0, 1}
+    (anything > 0 counts as a violation). Violation, not "s_{t+1} ∉ S_safe" of
+    Eq. 4.7, decides the -C branch (module note 7). Broadcasts elementwise.
+    Raises ``ValueError`` for concrete λ <= 0 or C <= 0.
+    """
+    if _concrete(lam, C):
+        _require(np.isfinite(_np(lam)) & (_np(lam) > 0), f"sorl_theory: need lambda > 0, got {lam}")
+        _require(np.isfinite(_np(C)) & (_np(C) > 0), f"sorl_theory: need C > 0, got {C}")
+    safe = jnp.maximum(reward, 0) - lam * cost_estimate * jnp.abs(reward)
+    return jnp.where(cost > 0, -C, safe)
