@@ -15,9 +15,12 @@
     The agent's declared buffer rule (:class:`Routing`).
 ``hparams``
     Default hyperparameters (name -> float): the keys ``--set``/``--sweep`` accept.
-``log_keys``
-    AgentState scalars worth logging every chunk (α, ν, ε, λ...), read by
-    ``scalars(agent_state)``.
+``scalars(agent_state) -> dict``
+    AgentState scalars worth logging every chunk (α, ν, ε, λ...).
+``annotate(agent_state, obs, action) -> extras`` (optional)
+    Per-transition extras for the action actually *executed* (during warm-up
+    that is a random action, not the policy's). When set, the loop stores its
+    output instead of ``act``'s extras; SORL uses it for ĉ_t = max_i Q_ci(s_t, a_t).
 """
 
 from __future__ import annotations
@@ -50,3 +53,4 @@ class Agent(NamedTuple):
     routing: Routing
     hparams: dict
     scalars: Callable  # agent_state -> dict of scalars to log (alpha, nu, ...)
+    annotate: Callable | None = None  # (agent_state, obs, action) -> extras of the executed action

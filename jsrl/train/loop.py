@@ -133,6 +133,8 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         policy_action, extras = agent.act(ts.agent, obs, k_act, False)
         random_action = jax.random.uniform(k_rand, policy_action.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(t < warmup_iters, random_action, policy_action)
+        if agent.annotate is not None:
+            extras = agent.annotate(ts.agent, obs, action)
         nxt = v_step(ts.env, action)
         cost = nxt.info["cost"]
         transition = {

@@ -1,0 +1,145 @@
+"""Env steps/s and compile time of jsrl's training program, with Brax's SAC as a yardstick.
+
+    python benchmarks/throughput.py --algo sac_lag --env walker_velocity \
+        --seeds 1,8 --backend mjx,positional --steps 20000 --brax-sac --out bench.json
+
+For every (algo, seeds, backend) it compiles the seed-vmapped chunk once
+(timed: ``compile_s``), runs it for ``--steps`` env steps per seed with updates
+from the first step (no warm-up: every iteration is a full env step + update),
+and reports steady-state env steps/s per seed and in total. ``--brax-sac``
+also trains Brax's own SAC (brax.training.agents.sac) on the same task, with
+the same batch size, networks (hidden widths), envs per seed and gradient
+updates per step, one seed, and reports its own ``training/sps``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    return f"{d.platform}:{getattr(d, 'device_kind', '')}"
+
+
+def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps):
+    from jsrl.agents.base import Spec
+    from jsrl.config import ALGOS, build_config
+    from jsrl.train.runner import batched_hparams, build_env, run_table
+    from jsrl.train.loop import make_train
+
+    cfg = build_config(
+        algo, env_name, seeds,
+        [f"hidden={','.join(map(str, hidden))}", f"batch_size={batch}", f"updates_per_iter={updates}",
+         f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}"],
+        total_steps=steps, num_envs=num_envs, backend=backend,
+    )
+    env = build_env(env_name, backend, cfg.options.episode_length)
+    agent = ALGOS[algo][0](cfg.net, Spec(env.observation_size, env.action_size))
+    trainer = make_train(env, agent, cfg.loop)
+    runs = run_table(cfg)
+    hp = batched_hparams(cfg, runs)
+    keys = jax.random.split(jax.random.PRNGKey(0), len(runs))
+    state = jax.jit(jax.vmap(trainer.init))(keys, hp)
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
+    t = time.time()
+    compiled = chunk.lower(state, 0).compile()
+    compile_s = time.time() - t
+    state, m = compiled(state, 0)  # first run (allocations, autotuning) not timed
+    jax.block_until_ready(m)
+    n_chunks = max(1, cfg.loop.num_chunks - 1)
+    t = time.time()
+    for c in range(1, n_chunks + 1):
+        state, m = compiled(state, c * cfg.loop.chunk_iters)
+    jax.block_until_ready(m)
+    wall = time.time() - t
+    per_seed = n_chunks * cfg.loop.chunk_steps / wall
+    iters = n_chunks * cfg.loop.chunk_iters
+    return {
+        "impl": "jsrl", "algo": algo, "env": env_name, "backend": backend, "seeds": seeds,
+        "num_envs": num_envs, "updates_per_iter": updates, "hidden": list(hidden), "batch": batch,
+        "compile_s": round(compile_s, 2), "steps_per_s_per_seed": round(per_seed, 1),
+        "steps_per_s_total": round(per_seed * seeds, 1), "ms_per_iter": round(1000 * wall / iters, 3),
+        "timed_env_steps_per_seed": n_chunks * cfg.loop.chunk_steps,
+    }
+
+
+def time_brax_sac(env_name, backend, steps, num_envs, hidden, batch, updates):
+    import jax._src.api as jax_api
+
+    if not hasattr(jax, "device_put_replicated"):  # removed in jax >= 0.10; brax 0.14.2 still calls it
+        jax.device_put_replicated = jax_api.device_put_replicated
+    from brax.training.agents.sac import networks as sac_networks
+    from brax.training.agents.sac import train as sac_train
+
+    from jsrl.envs import make_env
+
+    task = make_env(env_name, backend=backend).task  # the same task, without jsrl's safety wrapper
+    sps = []
+
+    def progress(step, metrics):
+        if "training/sps" in metrics:
+            sps.append(float(metrics["training/sps"]))
+
+    def factory(observation_size, action_size, **kw):
+        return sac_networks.make_sac_networks(observation_size, action_size, hidden_layer_sizes=tuple(hidden), **kw)
+
+    t = time.time()
+    sac_train.train(
+        environment=task, num_timesteps=steps, episode_length=1000, num_envs=num_envs,
+        num_eval_envs=1, batch_size=batch, learning_rate=1e-4, discounting=0.99, seed=0,
+        num_evals=3, min_replay_size=batch, max_replay_size=steps + batch,
+        grad_updates_per_step=updates, network_factory=factory, progress_fn=progress,
+    )
+    return {
+        "impl": "brax_sac", "env": env_name, "backend": backend, "seeds": 1, "num_envs": num_envs,
+        "updates_per_iter": updates, "hidden": list(hidden), "batch": batch,
+        "steps_per_s_per_seed": round(max(sps), 1) if sps else None, "sps_per_epoch": sps,
+        "wall_s_incl_compile": round(time.time() - t, 1),
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", default="sac_lag", help="comma-separated algorithms")
+    p.add_argument("--env", default="walker_velocity")
+    p.add_argument("--seeds", default="1,8", help="comma-separated seed counts")
+    p.add_argument("--backend", default="mjx", help="comma-separated backends")
+    p.add_argument("--steps", type=int, default=20_000, help="env steps per seed per measurement")
+    p.add_argument("--chunk-steps", type=int, default=5_000)
+    p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--updates", type=int, default=1, help="gradient updates per iteration")
+    p.add_argument("--hidden", default="256,256,256")
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--brax-sac", action="store_true", help="also time Brax's SAC at the same settings")
+    p.add_argument("--out", help="write results as JSON here")
+    a = p.parse_args(argv)
+    hidden = tuple(int(h) for h in a.hidden.split(","))
+    results = {"device": device_name(), "host": platform.node(), "jax": jax.__version__, "results": []}
+    print(f"# device {results['device']} jax {jax.__version__}", flush=True)
+    for backend in a.backend.split(","):
+        for algo in a.algo.split(","):
+            for seeds in (int(s) for s in a.seeds.split(",")):
+                r = time_jsrl(algo, a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
+                              min(a.chunk_steps, a.steps))
+                results["results"].append(r)
+                print(json.dumps(r), flush=True)
+        if a.brax_sac:
+            r = time_brax_sac(a.env, backend, a.steps, a.num_envs, hidden, a.batch, a.updates)
+            results["results"].append(r)
+            print(json.dumps(r), flush=True)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
