@@ -90,7 +90,9 @@ class Trainer(NamedTuple):
 
 
 def _transition_example(env: SafeEnv, agent: Agent, agent_state, obs):
-    _, extras = agent.act(agent_state, obs[None], jax.random.PRNGKey(0), False)
+    action, extras = agent.act(agent_state, obs[None], jax.random.PRNGKey(0), False)
+    if agent.annotate is not None:
+        extras = agent.annotate(agent_state, obs[None], action)
     zero = jnp.zeros(())
     return {
         "obs": obs,
