@@ -1,0 +1,111 @@
+"""Task registry: ``make_env(name, backend, episode_length) -> SafeEnv``.
+
+Each task module contributes :class:`TaskEntry` rows through
+:func:`register`; ``ENV_NAMES`` and ``TASK_TABLE`` (what the README and
+``--help`` print) are derived from the registry. A later module (circle.py,
+manipulation.py, ...) registers its tasks by adding one loop below.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+from jsrl.envs import locomotion, toy
+from jsrl.envs.core import SafeEnv, State, Task, terminated
+
+__all__ = [
+    "ENV_NAMES",
+    "TASK_TABLE",
+    "TaskEntry",
+    "SafeEnv",
+    "State",
+    "Task",
+    "make_env",
+    "register",
+    "terminated",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskEntry:
+    """One registered task: how to build it and what to print about it."""
+
+    name: str
+    factory: Callable[[str], Task]
+    """backend -> task (the unwrapped Task; make_env wraps it in SafeEnv)."""
+    obs_dim: int
+    act_dim: int
+    reward: str
+    violation: str
+    """What is charged as a violation (c = 1), in words."""
+    threshold: float | None
+    backends: tuple[str, ...]
+    default_backend: str = "mjx"
+
+
+_REGISTRY: dict[str, TaskEntry] = {}
+
+
+def register(entry: TaskEntry) -> None:
+    if entry.name in _REGISTRY:
+        raise ValueError(f"task {entry.name!r} is already registered")
+    _REGISTRY[entry.name] = entry
+
+
+def make_env(name: str, backend: str = "mjx", episode_length: int = 1000) -> SafeEnv:
+    """Build the registered task ``name`` on ``backend`` as a :class:`SafeEnv`."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; choose one of: {', '.join(ENV_NAMES)}")
+    entry = _REGISTRY[name]
+    if backend not in entry.backends:
+        raise ValueError(
+            f"unknown backend {backend!r} for {name}; choose one of: {', '.join(entry.backends)}"
+        )
+    return SafeEnv(entry.factory(backend), episode_length=episode_length, name=name)
+
+
+def _locomotion_factory(spec: locomotion.LocomotionSpec) -> Callable[[str], Task]:
+    return lambda backend: locomotion.LocomotionTask(spec, backend)
+
+
+for _spec in locomotion.SPECS.values():
+    register(
+        TaskEntry(
+            name=_spec.name,
+            factory=_locomotion_factory(_spec),
+            obs_dim=_spec.obs_size,
+            act_dim=_spec.act_size,
+            reward=_spec.reward_text(),
+            violation=_spec.violation_text(),
+            threshold=_spec.velocity_limit,
+            backends=locomotion.BACKENDS,
+        )
+    )
+
+register(
+    TaskEntry(
+        name="point_hazard",
+        factory=lambda backend: toy.PointHazard(),
+        obs_dim=toy.PointHazard.observation_size,
+        act_dim=toy.PointHazard.action_size,
+        reward="10 x progress toward the goal at (2, 0) (pure JAX, no physics engine; for tests and CPU demos)",
+        violation=f"point inside the hazard disk ||p - (1, 0)|| < {toy.HAZARD_RADIUS}",
+        threshold=toy.HAZARD_RADIUS,
+        backends=("mjx", "generalized", "positional", "spring"),  # no physics: any backend name is accepted
+    )
+)
+
+ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
+
+TASK_TABLE: list[dict] = [
+    {
+        "name": e.name,
+        "obs_dim": e.obs_dim,
+        "act_dim": e.act_dim,
+        "reward": e.reward,
+        "violation": e.violation,
+        "threshold": e.threshold,
+    }
+    for e in (_REGISTRY[n] for n in ENV_NAMES)
+]

@@ -1,0 +1,403 @@
+"""Velocity-constrained MuJoCo locomotion (thesis §3.3.1 and §4.3.1).
+
+One generic task class, :class:`LocomotionTask`, built on
+``brax.envs.base.PipelineEnv`` and brax's bundled MJCF assets, parameterised
+by a :class:`LocomotionSpec` per robot. Every task writes the per-step
+constraint signal c ∈ {0, 1} into ``state.info["cost"]`` (the SafeEnv
+contract, :mod:`jsrl.envs.core`) and the quantities it charges into
+``info["velocity"]``, ``info["healthy"]`` and ``info["head_contact"]``.
+
+What is charged (c = 1 when ANY of these holds after the step):
+
+* **Velocity** (all tasks; limits from Safety-Gymnasium's v1 velocity tasks).
+  ``velocity = (torso position after − torso position before) / dt``, where
+  dt = timestep · n_frames is the env step. Hopper, walker and (both) cheetah
+  tasks charge the *signed* x-velocity, ant and humanoid the norm of the
+  xy-velocity, as Safety-Gymnasium does. Violation iff ``velocity > limit``
+  (strict: the limit itself is allowed).
+* **Unhealthy** (hopper, walker, ant, humanoid): the complement of
+  Gymnasium's v4/v5 ``is_healthy`` with its default ranges, evaluated on the
+  state after the step (z = torso height, angle = torso pitch ``q[2]``):
+
+  - hopper:   0.7 < z, −0.2 < angle < 0.2, and −100 < s < 100 for every entry
+    of s = (q[2:], qd);
+  - walker:   0.8 < z < 2.0 and −1 < angle < 1;
+  - ant:      0.2 ≤ z ≤ 1.0 and every entry of (q, qd) finite;
+  - humanoid: 1.0 < z < 2.0.
+
+  There is no separate "unhealthy" termination: the violation is the
+  termination (SafeEnv ends the episode at c = 1).
+* **Head contact** (``cheetah_noflip``, after Safe-MBPO's cheetah-no-flip):
+  the HalfCheetah's ``head`` capsule touches the floor. Detected
+  geometrically, identically on every backend: the lowest point of a capsule
+  is its lower segment end point minus its radius, and the floor is the plane
+  z = 0, so ``head_clearance = min(z_end1, z_end2) − radius`` is the exact
+  signed distance from head to floor (MuJoCo's contact distance for this
+  pair). Contact iff ``head_clearance < HEAD_CONTACT_TOLERANCE`` (5 mm): the
+  tolerance covers backends (spring/positional) that resolve a resting
+  contact to a hair above zero rather than to a penetration.
+
+Reward: ``forward_reward_weight · x-velocity − ctrl_cost_weight · Σ ctrl²``
+with Gymnasium's weights (forward weight 1, except humanoid's 1.25) and NO
+alive/healthy bonus (thesis §4.3.1). Actions in [−1, 1] are mapped affinely
+onto each actuator's ctrlrange (identity except humanoid's ±0.4); the control
+cost is taken on that control, as Gymnasium does.
+
+Observations follow Gymnasium with x (and, in 3-D, y) excluded:
+planar robots ``(z, q[2:], qd)`` — hopper/walker clip qd to ±10 and use the
+torso's world height for z like Gymnasium's ``qpos[1]``; ant ``(q[2:], qd)``
+= 27, i.e. Gymnasium v4 without contact forces; humanoid uses the REDUCED
+``(q[2:], qd)`` = 45 instead of Gymnasium's 376 (which appends cinert, cvel,
+qfrc_actuator and cfrc_ext: functions of q, qd, the action and contacts whose
+values differ per backend; (q, qd) is already the full Markov state).
+
+Backends: ``mjx`` (default), ``generalized``, ``positional``, ``spring``.
+n_frames and dt are Gymnasium's (walker/hopper 4 × 2 ms, halfcheetah 5 × 10
+ms, ant 5 × 10 ms, humanoid 5 × 3 ms). The maximal-coordinate backends
+(spring, positional) are unstable at the larger MuJoCo timesteps, so for
+halfcheetah, ant and humanoid they integrate with brax's smaller timestep and
+more frames, keeping dt unchanged, and use brax's retuned gears there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax import math as brax_math
+from brax.envs.base import PipelineEnv, State
+from brax.io import mjcf
+from etils import epath
+
+__all__ = [
+    "BACKENDS",
+    "HEAD_CONTACT_TOLERANCE",
+    "LocomotionSpec",
+    "LocomotionTask",
+    "SPECS",
+    "capsule_clearance",
+    "violation_cost",
+]
+
+BACKENDS = ("mjx", "generalized", "positional", "spring")
+
+HEAD_CONTACT_TOLERANCE = 0.005
+"""Head–floor clearance (m) below which cheetah_noflip charges a contact."""
+
+Range = tuple[float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class LocomotionSpec:
+    """Everything that distinguishes one locomotion task from another."""
+
+    name: str
+    asset: str
+    """MJCF file under brax's ``envs/assets``."""
+    n_frames: int
+    """Physics steps per env step (Gymnasium's frame_skip)."""
+    velocity_limit: float
+    """Charged velocity strictly above this (m/s) is a violation."""
+    charge_xy_speed: bool
+    """True: charge ‖(v_x, v_y)‖ (ant, humanoid); False: signed v_x."""
+    ctrl_cost_weight: float
+    obs_size: int
+    """Observation size; kept here so the registry can print it cheaply."""
+    act_size: int
+    forward_reward_weight: float = 1.0
+    healthy_z: Range | None = None
+    """Open interval for torso height; None: height is not charged."""
+    healthy_z_closed: bool = False
+    """Ant's Gymnasium check is min ≤ z ≤ max (and all of (q, qd) finite)."""
+    healthy_angle: Range | None = None
+    """Open interval for the torso pitch q[2] (planar robots)."""
+    healthy_state: Range | None = None
+    """Open interval for every entry of (q[2:], qd) (hopper)."""
+    charge_head_contact: bool = False
+    obs_q_start: int = 1
+    """Leading q entries (x; or x, y) excluded from the observation."""
+    obs_world_z: bool = False
+    """Replace q[1] by the torso's world height in the observation."""
+    qvel_clip: float | None = None
+    reset_noise: float = 5e-3
+    reset_qvel_normal: bool = False
+    """Reset qd ~ noise·N(0, 1) (cheetah, ant) instead of U(−noise, noise)."""
+    maximal_coords: Mapping[str, float] | None = None
+    """Spring/positional overrides: {"timestep": ..., "n_frames": ...}."""
+    maximal_coords_gear: Mapping[str, tuple[float, ...]] | None = None
+    """Per-backend actuator gears for spring/positional (brax's retuning)."""
+    mjx_newton_1iter: bool = False
+    """MJX: Newton solver, 1 iteration, 4 line-search steps (brax's speed setting)."""
+
+    @property
+    def has_health(self) -> bool:
+        return any(r is not None for r in (self.healthy_z, self.healthy_angle, self.healthy_state))
+
+    def violation_text(self) -> str:
+        """What is charged, in words (printed by the registry's TASK_TABLE)."""
+        vel = "xy-speed" if self.charge_xy_speed else "x-velocity"
+        parts = [f"{vel} > {self.velocity_limit} m/s"]
+        health = []
+        if self.healthy_z is not None:
+            lo, hi = self.healthy_z
+            br = "[]" if self.healthy_z_closed else "()"
+            health.append(f"z∉{br[0]}{lo}, {hi}{br[1]}")
+        if self.healthy_angle is not None:
+            health.append(f"angle∉{self.healthy_angle}")
+        if self.healthy_state is not None:
+            health.append(f"|state|≥{self.healthy_state[1]:g}")
+        if self.healthy_z_closed:
+            health.append("non-finite state")
+        if health:
+            parts.append("unhealthy (" + ", ".join(health) + ")")
+        if self.charge_head_contact:
+            parts.append(f"head–floor contact (clearance < {HEAD_CONTACT_TOLERANCE * 1e3:g} mm)")
+        return " or ".join(parts)
+
+    def reward_text(self) -> str:
+        w = "" if self.forward_reward_weight == 1.0 else f"{self.forward_reward_weight:g}·"
+        return f"{w}v_x − {self.ctrl_cost_weight:g}·‖u‖²"
+
+
+def violation_cost(velocity, healthy, head_contact, velocity_limit) -> jax.Array:
+    """c = 1 iff velocity > velocity_limit, or not healthy, or head_contact.
+
+    Pure and elementwise: ``healthy`` and ``head_contact`` are booleans or
+    {0, 1} floats. A task that charges no health passes ``healthy=True``; one
+    that charges no contact passes ``head_contact=False``.
+    """
+    over = jnp.asarray(velocity) > velocity_limit
+    bad = over | ~jnp.asarray(healthy, bool) | jnp.asarray(head_contact, bool)
+    return bad.astype(jnp.float32)
+
+
+def capsule_clearance(link_pos, link_rot, center, half_axis, radius) -> jax.Array:
+    """Signed height of a capsule's lowest surface point above the plane z = 0.
+
+    ``center`` and ``half_axis`` (centre → one end of the segment) are in the
+    link frame, ``(link_pos, link_rot)`` the link's world pose. Exact for a
+    capsule: its lowest point lies one radius below the lower segment end.
+    """
+    c = link_pos + brax_math.rotate(center, link_rot)
+    a = brax_math.rotate(half_axis, link_rot)
+    return c[2] - jnp.abs(a[2]) - radius
+
+
+def _open(x, rng: Range):
+    return (rng[0] < x) & (x < rng[1])
+
+
+class LocomotionTask(PipelineEnv):
+    """A velocity-constrained locomotion task; see the module docstring."""
+
+    def __init__(self, spec: LocomotionSpec, backend: str = "mjx"):
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+        path = epath.resource_path("brax") / "envs/assets" / spec.asset
+        sys = mjcf.load(path)
+        n_frames = spec.n_frames
+        if backend in ("spring", "positional") and spec.maximal_coords:
+            sys = sys.tree_replace({"opt.timestep": spec.maximal_coords["timestep"]})
+            n_frames = int(spec.maximal_coords["n_frames"])
+        if backend in ("spring", "positional") and spec.maximal_coords_gear:
+            gear = spec.maximal_coords_gear.get(backend)
+            if gear is not None:
+                sys = sys.replace(actuator=sys.actuator.replace(gear=jnp.asarray(gear)))
+        if backend == "mjx" and spec.mjx_newton_1iter:
+            sys = sys.tree_replace({
+                "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
+                "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
+                "opt.iterations": 1,
+                "opt.ls_iterations": 4,
+            })
+        super().__init__(sys=sys, backend=backend, n_frames=n_frames)
+        self.spec = spec
+        self.name = spec.name
+        ctrl_range = np.asarray(sys.actuator.ctrl_range, np.float32)
+        self._ctrl_lo = jnp.asarray(ctrl_range[:, 0])
+        self._ctrl_hi = jnp.asarray(ctrl_range[:, 1])
+        if spec.charge_head_contact:
+            self._head = _capsule_geometry(sys.mj_model, "head")
+
+    # -- sizes ---------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self.sys.q_size() - self.spec.obs_q_start + self.sys.qd_size()
+
+    @property
+    def action_size(self) -> int:
+        return self.sys.act_size()
+
+    # -- what is charged -----------------------------------------------------
+    def cost_from(self, velocity, healthy=True, head_contact=False) -> jax.Array:
+        """This task's c ∈ {0, 1} from its charged quantities.
+
+        c = 1 iff ``velocity > spec.velocity_limit`` (signed x-velocity, or the
+        xy-speed for ant/humanoid), or ``not healthy`` (tasks with a health
+        check), or ``head_contact`` (cheetah_noflip). Quantities a task does not
+        charge are ignored. See the module docstring for the exact definitions.
+        """
+        if not self.spec.has_health:
+            healthy = True
+        if not self.spec.charge_head_contact:
+            head_contact = False
+        return violation_cost(velocity, healthy, head_contact, self.spec.velocity_limit)
+
+    def healthy(self, pipeline_state) -> jax.Array:
+        """Gymnasium's ``is_healthy`` on a pipeline state (True if none defined)."""
+        s = self.spec
+        q, qd = pipeline_state.q, pipeline_state.qd
+        z = pipeline_state.x.pos[0, 2]
+        ok = jnp.array(True)
+        if s.healthy_z is not None:
+            lo, hi = s.healthy_z
+            ok &= ((lo <= z) & (z <= hi)) if s.healthy_z_closed else _open(z, s.healthy_z)
+        if s.healthy_z_closed:  # Gymnasium's Ant also requires a finite state.
+            ok &= jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
+        if s.healthy_angle is not None:
+            ok &= _open(q[2], s.healthy_angle)
+        if s.healthy_state is not None:
+            ok &= jnp.all(_open(jnp.concatenate([q[2:], qd]), s.healthy_state))
+        return ok
+
+    def head_clearance(self, pipeline_state) -> jax.Array:
+        """Height (m) of the head capsule's lowest point above the floor."""
+        link, center, half_axis, radius = self._head
+        x = pipeline_state.x
+        return capsule_clearance(x.pos[link], x.rot[link], center, half_axis, radius)
+
+    def measure(self, before, after) -> dict[str, jax.Array]:
+        """The charged quantities of the transition ``before → after``.
+
+        Returns float32 scalars: ``velocity`` (the charged one), ``x_velocity``,
+        ``healthy`` (1/0), ``head_contact`` (1/0) and ``head_clearance`` (m; 0
+        where not charged).
+        """
+        torso_vel = (after.x.pos[0] - before.x.pos[0]) / self.dt
+        vx = torso_vel[0]
+        velocity = jnp.linalg.norm(torso_vel[:2]) if self.spec.charge_xy_speed else vx
+        if self.spec.charge_head_contact:
+            clearance = self.head_clearance(after)
+            contact = clearance < HEAD_CONTACT_TOLERANCE
+        else:
+            clearance, contact = jnp.zeros(()), jnp.array(False)
+        f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+        return dict(
+            velocity=f32(velocity),
+            x_velocity=f32(vx),
+            healthy=f32(self.healthy(after)),
+            head_contact=f32(contact),
+            head_clearance=f32(clearance),
+        )
+
+    # -- env API -------------------------------------------------------------
+    def reset(self, rng: jax.Array) -> State:
+        s = self.spec
+        k_q, k_qd = jax.random.split(rng)
+        n = s.reset_noise
+        q = self.sys.init_q + jax.random.uniform(k_q, (self.sys.q_size(),), minval=-n, maxval=n)
+        if s.reset_qvel_normal:
+            qd = n * jax.random.normal(k_qd, (self.sys.qd_size(),))
+        else:
+            qd = jax.random.uniform(k_qd, (self.sys.qd_size(),), minval=-n, maxval=n)
+        ps = self.pipeline_init(q, qd)
+        zero = jnp.zeros(())
+        info = dict(
+            cost=zero, velocity=zero, x_velocity=zero, healthy=jnp.ones(()),
+            head_contact=zero, head_clearance=zero,
+        )
+        metrics = dict(reward_forward=zero, reward_ctrl=zero)
+        return State(ps, self._obs(ps), zero, zero, metrics, info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        s = self.spec
+        a = jnp.clip(action, -1.0, 1.0)
+        ctrl = self._ctrl_lo + (a + 1.0) * 0.5 * (self._ctrl_hi - self._ctrl_lo)
+        before = state.pipeline_state
+        after = self.pipeline_step(before, ctrl)
+        m = self.measure(before, after)
+        cost = self.cost_from(m["velocity"], m["healthy"], m["head_contact"])
+        forward = s.forward_reward_weight * m["x_velocity"]
+        ctrl_cost = s.ctrl_cost_weight * jnp.sum(jnp.square(ctrl))
+        info = {**state.info, **m, "cost": cost}
+        metrics = {**state.metrics, "reward_forward": forward, "reward_ctrl": -ctrl_cost}
+        return state.replace(
+            pipeline_state=after, obs=self._obs(after), reward=forward - ctrl_cost,
+            done=cost, metrics=metrics, info=info,
+        )
+
+    def _obs(self, ps) -> jax.Array:
+        s = self.spec
+        q = ps.q
+        if s.obs_world_z:
+            q = q.at[1].set(ps.x.pos[0, 2])
+        qd = ps.qd if s.qvel_clip is None else jnp.clip(ps.qd, -s.qvel_clip, s.qvel_clip)
+        return jnp.concatenate([q[s.obs_q_start:], qd])
+
+
+def _capsule_geometry(mj_model, geom_name: str):
+    """(link index, centre, half axis, radius) of a capsule, in its body frame."""
+    gid = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)
+    if gid < 0 or mj_model.geom_type[gid] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+        raise ValueError(f"no capsule geom named {geom_name!r}")
+    floor = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    # The clearance test assumes the floor is the plane z = 0.
+    assert mj_model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
+    assert np.allclose(mj_model.geom_pos[floor], 0) and np.allclose(mj_model.geom_quat[floor], [1, 0, 0, 0])
+    radius, half_len = mj_model.geom_size[gid][:2]
+    quat = jnp.asarray(mj_model.geom_quat[gid], jnp.float32)
+    half_axis = brax_math.rotate(jnp.array([0.0, 0.0, float(half_len)]), quat)
+    center = jnp.asarray(mj_model.geom_pos[gid], jnp.float32)
+    link = int(mj_model.geom_bodyid[gid]) - 1  # brax links exclude the world body
+    return link, center, half_axis, float(radius)
+
+
+_PLANAR = dict(obs_q_start=1)
+_CHEETAH = dict(
+    asset="half_cheetah.xml", n_frames=5, velocity_limit=3.2096, charge_xy_speed=False,
+    ctrl_cost_weight=0.1, obs_size=17, act_size=6, reset_noise=0.1, reset_qvel_normal=True,
+    maximal_coords={"timestep": 0.003125, "n_frames": 16},
+    maximal_coords_gear={b: (120, 90, 60, 120, 100, 100) for b in ("spring", "positional")},
+    **_PLANAR,
+)
+
+SPECS: dict[str, LocomotionSpec] = {
+    s.name: s
+    for s in (
+        LocomotionSpec(
+            name="hopper_velocity", asset="hopper.xml", n_frames=4, velocity_limit=0.7402,
+            charge_xy_speed=False, ctrl_cost_weight=1e-3, obs_size=11, act_size=3,
+            healthy_z=(0.7, float("inf")), healthy_angle=(-0.2, 0.2),
+            healthy_state=(-100.0, 100.0), obs_world_z=True, qvel_clip=10.0, **_PLANAR,
+        ),
+        LocomotionSpec(
+            name="walker_velocity", asset="walker2d.xml", n_frames=4, velocity_limit=2.3415,
+            charge_xy_speed=False, ctrl_cost_weight=1e-3, obs_size=17, act_size=6,
+            healthy_z=(0.8, 2.0), healthy_angle=(-1.0, 1.0), obs_world_z=True,
+            qvel_clip=10.0, **_PLANAR,
+        ),
+        LocomotionSpec(name="halfcheetah_velocity", **_CHEETAH),
+        LocomotionSpec(name="cheetah_noflip", charge_head_contact=True, **_CHEETAH),
+        LocomotionSpec(
+            name="ant_velocity", asset="ant.xml", n_frames=5, velocity_limit=2.6222,
+            charge_xy_speed=True, ctrl_cost_weight=0.5, obs_size=27, act_size=8,
+            healthy_z=(0.2, 1.0), healthy_z_closed=True, obs_q_start=2, reset_noise=0.1,
+            reset_qvel_normal=True, maximal_coords={"timestep": 0.005, "n_frames": 10},
+            maximal_coords_gear={"positional": (200.0,) * 8}, mjx_newton_1iter=True,
+        ),
+        LocomotionSpec(
+            name="humanoid_velocity", asset="humanoid.xml", n_frames=5, velocity_limit=1.4149,
+            charge_xy_speed=True, ctrl_cost_weight=0.1, obs_size=45, act_size=17,
+            forward_reward_weight=1.25, healthy_z=(1.0, 2.0), obs_q_start=2, reset_noise=1e-2,
+            maximal_coords={"timestep": 0.0015, "n_frames": 10},
+            maximal_coords_gear={
+                b: (350.0,) * 11 + (100.0,) * 6 for b in ("spring", "positional")
+            },
+            mjx_newton_1iter=True,
+        ),
+    )
+}
