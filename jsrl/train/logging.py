@@ -109,13 +109,13 @@ def _mean(values) -> float:
 class Progress:
     """One live status line (carriage-return updated on a terminal, one line per chunk otherwise)."""
 
-    def __init__(self, label: str, total_steps: int, start_steps: int = 0, stream=sys.stderr):
+    def __init__(self, label: str, total_steps: int, start_steps: int = 0, stream=None):
         self.label = label
         self.total = total_steps
         self.start_steps = start_steps
         self.t0 = time.time()
-        self.stream = stream
-        self.tty = stream.isatty()
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
 
     def update(self, env_steps: int, metrics: dict, eval_metrics: dict | None = None) -> str:
         elapsed = time.time() - self.t0

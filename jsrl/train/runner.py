@@ -111,7 +111,8 @@ def summarize(cfg: RunConfig, runs: list[dict], last_train: dict, last_eval: dic
     return {"algo": cfg.algo, "env": cfg.env, "sweep_key": key, "runs": per_run, "aggregate": aggregate}
 
 
-def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream=sys.stderr) -> int:
+def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream=None) -> int:
+    stream = stream or sys.stderr
     run_dir = run_dir or default_run_dir(cfg)
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "config.json"), "w") as f:

@@ -1,0 +1,129 @@
+"""The command line: clear one-line errors (exit 2), run directories, NaN stop, exact resume."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from jsrl import config
+from jsrl.run import main
+
+# One small point_hazard configuration shared by every run here (one compile, cached).
+SMALL = ["--env", "point_hazard", "--algo", "sac_lag", "--seeds", "2", "--steps", "4000",
+         "--set", "hidden=16,16", "--set", "batch_size=16", "--set", "warmup_steps=200",
+         "--set", "chunk_steps=200", "--set", "episode_length=40", "--set", "eval_every=400",
+         "--set", "checkpoint_every=200", "--set", "eval_episodes=2", "--set", "initial_fill=4",
+         "--set", "safety_buffer_size=500", "--set", "initial_buffer_size=500"]
+
+
+def _err(capsys, argv):
+    try:
+        code = main(argv)
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["--algo", "nope", "--env", "point_hazard"], "unknown algorithm 'nope'"),
+    (["--algo", "sac_lag", "--env", "moon_walk"], "unknown environment 'moon_walk'"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--seeds", "0"], "positive integer"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--steps", "-5"], "positive integer"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--set", "warp_drive=1"], "unknown setting 'warp_drive'"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--set", "batch_size=big"], "expected int"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--set", "batch_size"], "key=value"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--sweep", "batch_size=1,2"], "only hyperparameters"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--sweep", "epsilon=a,b"], "expected float"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--backend", "warp"], "unknown backend"),
+    (["--resume", "/nonexistent/run"], "no such directory"),
+    (["--env", "point_hazard"], "required"),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, argv, fragment):
+    code, err = _err(capsys, argv)
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], err
+
+
+def test_corrupt_resume_directory(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("{not json")
+    code, err = _err(capsys, ["--resume", str(tmp_path)])
+    assert code == 2 and len(err) == 1 and "corrupt" in err[0]
+
+
+def test_help_lists_every_algorithm_and_task(capsys):
+    from jsrl.envs import ENV_NAMES
+
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for name in list(config.ALGOS) + list(ENV_NAMES):
+        assert name in out
+
+
+def _cli(*args, env=None):
+    return subprocess.Popen([sys.executable, "-m", "jsrl.run", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
+
+
+def _final_rows(run_dir):
+    rows = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
+    last = max(r["env_steps"] for r in rows)
+    keep = ("episode_return", "violation_rate", "critic_loss", "nu", "alpha", "eval_return", "cum_violations")
+    return [{k: r.get(k) for k in keep} for r in rows if r["env_steps"] == last], rows
+
+
+def test_run_directory_and_exact_resume_after_sigkill(tmp_path):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    p = _cli(*SMALL, "--out", str(full))
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err
+    for name in ("config.json", "metrics.csv", "metrics.jsonl", "summary.json", "tb", "checkpoints"):
+        assert (full / name).exists(), name
+    summary = json.loads((full / "summary.json").read_text())
+    assert len(summary["runs"]) == 2 and "all" in summary["aggregate"]
+    assert "steps/s" in err and "ETA" in err
+
+    # Same run, killed with SIGKILL once it has checkpointed past the middle, then resumed.
+    p = _cli(*SMALL, "--out", str(killed))
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        names = os.listdir(killed / "checkpoints") if (killed / "checkpoints").exists() else []
+        steps = [int(d) for d in names if d.isdigit()]
+        if steps and max(steps) >= 1000:
+            break
+        if p.poll() is not None:
+            break
+        time.sleep(0.02)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert not (killed / "summary.json").exists(), "the run finished before it could be killed"
+    r = _cli("--resume", str(killed))
+    out, err = r.communicate(timeout=600)
+    assert r.returncode == 0, err
+    assert "resumed from checkpoint" in err
+    final_full, rows_full = _final_rows(full)
+    final_killed, rows_killed = _final_rows(killed)
+    assert final_full == final_killed
+    assert len(rows_full) == len(rows_killed)  # rows past the checkpoint were dropped, then rewritten
+
+
+def test_nonfinite_loss_stops_with_a_message_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
+    """A critic learning rate of inf makes critic_loss NaN at the first update."""
+    from jsrl.train import checkpoint
+
+    run_dir = tmp_path / "nan"
+    code, err = _err(capsys, SMALL + ["--set", "critic_lr=inf", "--set", "warmup_steps=400", "--out", str(run_dir)])
+    assert code == 3
+    msg = [line for line in err if line.startswith("error:")]
+    assert len(msg) == 1 and "non-finite" in msg[0] and "_loss" in msg[0], err
+    assert "last good checkpoint" in msg[0]
+    step = checkpoint.latest_step(str(run_dir / "checkpoints"))
+    assert step == 400  # the two warm-up chunks; the bad state was never saved
+    cfg = config.RunConfig.from_json(json.loads((run_dir / "config.json").read_text()))
+    assert cfg.hparams["critic_lr"] == float("inf")

@@ -1,0 +1,101 @@
+"""The training loop end to end on the tiny point_hazard task.
+
+One compiled program (2 seeds of SACv2-Lag, tiny networks) is shared by all
+tests in this file; it must actually learn: reach the goal (return ≈ 20)
+while the violation rate falls.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jsrl.agents.base import Spec
+from jsrl.agents.sac import NetConfig
+from jsrl.agents.sac_lag import make_sac_lag
+from jsrl.envs import make_env
+from jsrl.train.loop import LoopConfig, make_train
+
+LOOP = LoopConfig(total_steps=16_000, warmup_steps=1_000, buffer_size=16_000, chunk_steps=2_000,
+                  safety_buffer_size=4_000, initial_buffer_size=2_000, initial_fill=8, eval_episodes=4)
+FAST = {"actor_lr": 1e-3, "critic_lr": 1e-3, "cost_critic_lr": 1e-3, "alpha_lr": 1e-3, "nu0": 1.0,
+        "epsilon": 0.1}
+SEEDS = 2
+
+
+@pytest.fixture(scope="module")
+def trained():
+    env = make_env("point_hazard", episode_length=50)
+    agent = make_sac_lag(NetConfig(hidden=(64, 64), batch_size=64), Spec(env.observation_size, env.action_size))
+    trainer = make_train(env, agent, LOOP)
+    hp = {k: jnp.full((SEEDS,), FAST.get(k, v), jnp.float32) for k, v in agent.hparams.items()}
+    keys = jax.random.split(jax.random.PRNGKey(42), SEEDS)
+    state = jax.jit(jax.vmap(trainer.init))(keys, hp)
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    history = []
+    for c in range(LOOP.num_chunks):
+        state, m = chunk(state, c * LOOP.chunk_iters)
+        history.append(jax.device_get(m))
+    evaluate = jax.jit(jax.vmap(trainer.evaluate))
+    return {"state": state, "history": history, "evaluate": evaluate, "keys": keys, "trainer": trainer}
+
+
+def test_sac_lag_learns_to_reach_the_goal_safely(trained):
+    ev = jax.device_get(trained["evaluate"](trained["state"], trained["keys"]))
+    first, last = trained["history"][0], trained["history"][-1]
+    assert np.all(ev["eval_return"] > 15.0), ev  # random policy: ~0; optimum: ~20
+    assert np.all(ev["eval_violation_rate"] == 0.0), ev
+    assert np.all(last["violation_rate"] < first["violation_rate"]), (first, last)
+
+
+def test_safety_buffer_holds_every_violation_and_main_keeps_them_for_sac_lag(trained):
+    buffers = trained["state"].buffers
+    cum_violations = trained["history"][-1]["cum_violations"]
+    np.testing.assert_array_equal(np.asarray(buffers.safety.size), cum_violations)
+    safety_costs = np.asarray(buffers.safety.data["cost"])
+    for r in range(SEEDS):
+        n = int(buffers.safety.size[r])
+        assert np.all(safety_costs[r, :n] == 1.0)
+        main = np.asarray(buffers.main.data["cost"][r, : int(buffers.main.size[r])])
+        assert main.sum() == cum_violations[r]  # SACv2-Lag routing: D keeps violations too
+        assert int(buffers.main.size[r]) == LOOP.num_chunks * LOOP.chunk_steps
+
+
+def test_initial_state_buffer_gets_every_reset(trained):
+    buffers = trained["state"].buffers
+    episodes = trained["history"][-1]["cum_episodes"]
+    np.testing.assert_array_equal(np.asarray(buffers.initial.size), LOOP.initial_fill + episodes)
+    obs = np.asarray(buffers.initial.data[0, : int(buffers.initial.size[0])])
+    assert np.all(np.abs(obs[:, :2]) <= 0.1 + 1e-6)  # reset positions, never mid-episode states
+
+
+def test_terminated_flag_only_on_violations(trained):
+    data = trained["state"].buffers.main.data
+    np.testing.assert_array_equal(np.asarray(data["terminated"]), np.asarray(data["cost"]))
+
+
+def test_seeds_differ_and_evaluation_is_deterministic(trained):
+    ev1 = jax.device_get(trained["evaluate"](trained["state"], trained["keys"]))
+    ev2 = jax.device_get(trained["evaluate"](trained["state"], trained["keys"]))
+    np.testing.assert_array_equal(ev1["eval_return"], ev2["eval_return"])
+    h = trained["history"][0]["episode_return"]
+    assert h[0] != h[1]
+
+
+def test_pure_train_matches_chunked_host_loop():
+    """``train(key, hp)`` (one scan over all chunks) equals calling ``chunk`` from the host."""
+    env = make_env("point_hazard", episode_length=20)
+    agent = make_sac_lag(NetConfig(hidden=(8,), batch_size=8), Spec(env.observation_size, env.action_size))
+    cfg = LoopConfig(total_steps=300, warmup_steps=100, buffer_size=400, chunk_steps=100,
+                     safety_buffer_size=100, initial_buffer_size=100, initial_fill=2, eval_episodes=1)
+    trainer = make_train(env, agent, cfg)
+    hp = {k: jnp.asarray(v, jnp.float32) for k, v in agent.hparams.items()}
+    key = jax.random.PRNGKey(3)
+    final, metrics = jax.jit(trainer.train)(key, hp)
+    state = trainer.init(key, hp)
+    chunk = jax.jit(trainer.chunk)
+    for c in range(cfg.num_chunks):
+        state, m = chunk(state, c * cfg.chunk_iters)
+    np.testing.assert_allclose(metrics["episode_return"][-1], m["episode_return"], rtol=1e-5)
+    np.testing.assert_allclose(
+        jax.tree_util.tree_leaves(final.agent.actor)[0], jax.tree_util.tree_leaves(state.agent.actor)[0], rtol=1e-5)
