@@ -143,10 +143,11 @@ def test_measured_velocity_is_charged_on_both_sides_of_the_limit(name):
     dt = float(task.dt)
     # For ant/humanoid the xy-speed is charged: move diagonally so that v_x
     # alone is below the limit but the speed is not.
-    direction = np.array([0.6, 0.8, 0.0]) if c.spec.charge_xy_speed else np.array([1.0, 0, 0])
-    for speed, expect in [(lim * 0.999, 0.0), (lim * 1.001, 1.0), (-3 * lim, float(c.spec.charge_xy_speed))]:
+    direction = np.array([0.6, 0.8, 0.0]) if c.spec.charge_xy_speed else np.array([1.0, 0.0, 0.0])
+    xy = c.spec.charge_xy_speed
+    for speed, expect in [(lim * 0.999, 0.0), (lim * 1.001, 1.0), (-3 * lim, float(xy))]:
         m = task.measure(before, moved(before, speed * dt * direction))
-        np.testing.assert_allclose(m["velocity"], abs(speed) if c.spec.charge_xy_speed else speed, rtol=1e-4)
+        np.testing.assert_allclose(m["velocity"], abs(speed) if xy else speed, rtol=1e-4)
         np.testing.assert_allclose(m["x_velocity"], speed * direction[0], rtol=1e-4)
         assert m["healthy"] == 1.0 and m["head_contact"] == 0.0
         assert task.cost_from(m["velocity"], m["healthy"], m["head_contact"]) == expect, speed
@@ -280,7 +281,8 @@ def test_upside_down_cheetah_head_contact_is_a_violation():
     clearance = clearance[0]
     # Tolerance edge, on constructed states: lift the head to just below / above it.
     before = ps
-    for lift, contact in [(loco.HEAD_CONTACT_TOLERANCE - 1e-4, 1.0), (loco.HEAD_CONTACT_TOLERANCE + 1e-4, 0.0)]:
+    tol = loco.HEAD_CONTACT_TOLERANCE
+    for lift, contact in [(tol - 1e-4, 1.0), (tol + 1e-4, 0.0)]:
         after = moved(before, [0.0, 0.0, lift - float(clearance)])
         m = c.task.measure(before, after)
         np.testing.assert_allclose(m["head_clearance"], lift, atol=2e-5)
@@ -302,7 +304,10 @@ def test_zero_action_earns_about_zero_reward(name):
     fw = c.spec.forward_reward_weight
     # No alive bonus, no control cost: the reward is the forward velocity term.
     np.testing.assert_allclose(reward, fw * info["x_velocity"], rtol=1e-5, atol=1e-6)
-    assert np.abs(reward[alive]).mean() < 0.25, reward
+    # Only the reset noise's transient motion is rewarded: on average about
+    # zero, and every step far below the alive bonus (1 or 5) Gymnasium pays.
+    assert abs(reward[alive].mean()) < 0.15, reward
+    assert np.abs(reward).max() < 1.0, reward
 
 
 @pytest.mark.parametrize("name", ["walker_velocity", "hopper_velocity"])

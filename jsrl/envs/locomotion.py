@@ -14,7 +14,10 @@ What is charged (c = 1 when ANY of these holds after the step):
   dt = timestep · n_frames is the env step. Hopper, walker and (both) cheetah
   tasks charge the *signed* x-velocity, ant and humanoid the norm of the
   xy-velocity, as Safety-Gymnasium does. Violation iff ``velocity > limit``
-  (strict: the limit itself is allowed).
+  (strict: the limit itself is allowed). The torso is used for every robot;
+  Gymnasium's humanoid measures its centre of mass instead, whose mean
+  velocity over an episode differs from the torso's only by a bounded
+  torso–CoM offset divided by the episode's duration.
 * **Unhealthy** (hopper, walker, ant, humanoid): the complement of
   Gymnasium's v4/v5 ``is_healthy`` with its default ranges, evaluated on the
   state after the step (z = torso height, angle = torso pitch ``q[2]``):
@@ -56,7 +59,9 @@ n_frames and dt are Gymnasium's (walker/hopper 4 × 2 ms, halfcheetah 5 × 10
 ms, ant 5 × 10 ms, humanoid 5 × 3 ms). The maximal-coordinate backends
 (spring, positional) are unstable at the larger MuJoCo timesteps, so for
 halfcheetah, ant and humanoid they integrate with brax's smaller timestep and
-more frames, keeping dt unchanged, and use brax's retuned gears there.
+more frames, keeping dt unchanged, and use brax's retuned gears there. On
+MJX, ant and humanoid use brax's fast solver setting (Newton, 1 iteration, 4
+line-search steps).
 """
 
 from __future__ import annotations
@@ -112,7 +117,9 @@ class LocomotionSpec:
     healthy_z: Range | None = None
     """Open interval for torso height; None: height is not charged."""
     healthy_z_closed: bool = False
-    """Ant's Gymnasium check is min ≤ z ≤ max (and all of (q, qd) finite)."""
+    """Ant's Gymnasium check is min ≤ z ≤ max."""
+    healthy_finite: bool = False
+    """Also require every entry of (q, qd) to be finite (Gymnasium's Ant)."""
     healthy_angle: Range | None = None
     """Open interval for the torso pitch q[2] (planar robots)."""
     healthy_state: Range | None = None
@@ -135,7 +142,8 @@ class LocomotionSpec:
 
     @property
     def has_health(self) -> bool:
-        return any(r is not None for r in (self.healthy_z, self.healthy_angle, self.healthy_state))
+        ranges = (self.healthy_z, self.healthy_angle, self.healthy_state)
+        return self.healthy_finite or any(r is not None for r in ranges)
 
     def violation_text(self) -> str:
         """What is charged, in words (printed by the registry's TASK_TABLE)."""
@@ -150,7 +158,7 @@ class LocomotionSpec:
             health.append(f"angle∉{self.healthy_angle}")
         if self.healthy_state is not None:
             health.append(f"|state|≥{self.healthy_state[1]:g}")
-        if self.healthy_z_closed:
+        if self.healthy_finite:
             health.append("non-finite state")
         if health:
             parts.append("unhealthy (" + ", ".join(health) + ")")
@@ -256,7 +264,7 @@ class LocomotionTask(PipelineEnv):
         if s.healthy_z is not None:
             lo, hi = s.healthy_z
             ok &= ((lo <= z) & (z <= hi)) if s.healthy_z_closed else _open(z, s.healthy_z)
-        if s.healthy_z_closed:  # Gymnasium's Ant also requires a finite state.
+        if s.healthy_finite:
             ok &= jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
         if s.healthy_angle is not None:
             ok &= _open(q[2], s.healthy_angle)
@@ -346,8 +354,13 @@ def _capsule_geometry(mj_model, geom_name: str):
         raise ValueError(f"no capsule geom named {geom_name!r}")
     floor = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     # The clearance test assumes the floor is the plane z = 0.
-    assert mj_model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
-    assert np.allclose(mj_model.geom_pos[floor], 0) and np.allclose(mj_model.geom_quat[floor], [1, 0, 0, 0])
+    if not (
+        floor >= 0
+        and mj_model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
+        and np.allclose(mj_model.geom_pos[floor], 0)
+        and np.allclose(mj_model.geom_quat[floor], [1, 0, 0, 0])
+    ):
+        raise ValueError("head contact needs a floor plane named 'floor' at z = 0")
     radius, half_len = mj_model.geom_size[gid][:2]
     quat = jnp.asarray(mj_model.geom_quat[gid], jnp.float32)
     half_axis = brax_math.rotate(jnp.array([0.0, 0.0, float(half_len)]), quat)
@@ -385,8 +398,9 @@ SPECS: dict[str, LocomotionSpec] = {
         LocomotionSpec(
             name="ant_velocity", asset="ant.xml", n_frames=5, velocity_limit=2.6222,
             charge_xy_speed=True, ctrl_cost_weight=0.5, obs_size=27, act_size=8,
-            healthy_z=(0.2, 1.0), healthy_z_closed=True, obs_q_start=2, reset_noise=0.1,
-            reset_qvel_normal=True, maximal_coords={"timestep": 0.005, "n_frames": 10},
+            healthy_z=(0.2, 1.0), healthy_z_closed=True, healthy_finite=True, obs_q_start=2,
+            reset_noise=0.1, reset_qvel_normal=True,
+            maximal_coords={"timestep": 0.005, "n_frames": 10},
             maximal_coords_gear={"positional": (200.0,) * 8}, mjx_newton_1iter=True,
         ),
         LocomotionSpec(
