@@ -1,0 +1,258 @@
+"""Meta SAC-Lag (thesis §3.2, Algorithm 1): SAC-Lag whose ε and α are meta-learned.
+
+One update, in the order of Algorithm 1 (lines 12-20):
+
+1. cost critics on D ∪ D_c, reward critics on a batch B ⊂ D (Eq. 2.35, 2.26);
+2. **inner step** (Eq. 3.3), a pure function of (ε, α) — :func:`inner_step`:
+   ν' = max(0, ν + β_ν (E_B[Q_c(s, a~π_φ)] − ε))            (Eq. 3.11)
+   φ' = one step of the inner optimiser on the negated Lagrangian
+        E_B[α log π_φ − Q_r + ν' (Q_c − ε)]                  (Eq. 3.2, 3.12-3.13)
+   The inner optimiser is differentiable RMSProp (thesis §3.2.3; its moments
+   live in ``SACState.actor_opt``) or plain SGD (``meta_sac_lag_sgd``, the
+   setting of the closed-form analysis §3.3.3).
+3. **ε step** on a resampled batch B' ⊂ D:
+   ε' = ε + β_ε ∇_ε J_ε(π_φ'(ε))  with J_ε = E_B'[ν'_copy Q_c − Q_r]  (Eq. 3.5),
+   or the nonlinear J_ε^nl of Eq. 3.9 (``meta_sac_lag_nl``). ν'_copy is
+   ``stop_gradient(ν')`` *inside J_ε only*: φ' still depends on ε through ν'
+   and through the Lagrangian, and that path is differentiated.
+4. **α step** on initial states s₀ ∼ D₀ with the deterministic action:
+   α' = clip(α + β_α ∇_α J_α(π_φ'(α), ν', ε'), α_min, 1),
+   J_α = E_D₀[Q_r(s₀, π^det_φ') − ν' (Q_c(s₀, π^det_φ') − ε')]        (Eq. 3.6)
+   The updates are sequential (Eq. 3.4): ε' is the number computed in step 3,
+   a constant of J_α, and ν' does not depend on α.
+
+Both meta-gradients are plain ``jax.grad`` through the inner step.
+
+Derivation choices (see ``tests/test_meta_sac_lag.py`` for the checks):
+
+* Inside ∇_φ the multiplier ν' is a **constant** (standard dual ascent, like
+  :mod:`jsrl.agents.sac_lag`), not the function ν'(φ) that Eq. 3.12 expands
+  (``nu_through_actor=True`` gives the Eq. 3.12 variant for study). With SGD
+  the exact ε meta-gradient is then
+  ∇_ε J_ε = −k β_ν β_φ ∇_φ Q̄_c(φ)ᵀ [∇_φ' Q̄_r(φ') − ν' ∇_φ' Q̄_c(φ')]
+  with **k = 1** (k = 2 for the Eq. 3.12 variant). The thesis' Eq. 3.19 has
+  k = 3: Eq. 3.15's 2β_φβ_ν ∇Q_c is already the *total* derivative of φ'
+  w.r.t. ε (ν' was substituted out in Eq. 3.13), so adding the path
+  ∇_ε ν' ∇_ν' φ' = β_νβ_φ ∇Q_c in Eq. 3.14 counts it twice.
+* The α meta-gradient with SGD is exactly Eq. 3.26
+  (−β_φ ∇_φ E_B[log π_φ]ᵀ ∇_φ' E_D₀[Q_r − ν' Q_c]) for *any* activation,
+  because ε' is a constant of J_α. Eq. 3.25-3.26 instead argue that the
+  path through ε'(α) vanishes since "ReLU has a zero Hessian": that is false
+  — a ReLU network is multilinear in its weights (∂²/∂W₁∂W₂ ≠ 0) and the
+  actor's tanh squash is curved — so that path is *not* zero; jsrl follows the
+  sequential update (Eq. 3.4) and does not differentiate ε'(α).
+* With a batch, every ∇ above is of a batch mean; log π and the sampled
+  actions use fixed reparameterisation noise (one key per update).
+
+Buffers (Algorithm 1 lines 8-12): violating transitions enter D_c only.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jsrl.agents import optim, sac
+from jsrl.agents.base import Agent, Routing, Spec
+from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step
+from jsrl.train.replay import Buffers, ring_sample, union_sample
+
+META_HPARAMS = {
+    **{k: v for k, v in LAG_HPARAMS.items() if k != "epsilon"},
+    "epsilon0": 1.0,  # initial safety threshold ε₀ (thesis §3.3.1)
+    "alpha0": 1.0,  # initial temperature α₀ (thesis §3.3.1)
+    # β_ε and β_α are not given by the thesis; jsrl's choice, from the size of
+    # the meta-gradients on point_hazard with 3×256 networks and the defaults
+    # below: |∇_α J_α| ≈ 0.3 and |∇_ε J_ε| ≈ 1e-7 (it carries the factor β_νβ_φ
+    # of Eq. 3.19), so each can cross its range in ~1e4-1e5 updates.
+    "epsilon_lr": 100.0,  # β_ε (Eq. 3.4): ascent step on J_ε
+    "alpha_lr": 1e-4,  # β_α (Eq. 3.4): ascent step on J_α (on α itself, not log α)
+    "alpha_min": 1e-4,  # α is kept in [alpha_min, 1] (Eq. 3.6: 0 < α ≤ 1)
+}
+
+INNER_OPTIMIZERS = ("rmsprop", "sgd")
+
+
+class Critics(NamedTuple):
+    reward: Any  # twin reward-critic params (pessimistic: min of twins)
+    cost: Any  # twin cost-critic params (pessimistic: max of twins)
+
+
+class MetaInputs(NamedTuple):
+    """Everything the meta-objectives need besides the meta-parameters (ε, α)."""
+
+    actor: Any  # φ
+    actor_opt: Any  # inner optimiser state (RMSProp moments or empty)
+    nu: jax.Array  # ν
+    critics: Critics
+    obs: jax.Array  # states of B (inner step)
+    key: jax.Array  # reparameterisation noise of the inner step
+    meta_obs: jax.Array  # states of B' (J_ε)
+    meta_key: jax.Array  # noise of the actions a ~ π_φ' in J_ε
+    init_obs: jax.Array  # states from D₀ (J_α)
+    hp: dict
+
+
+def q_values(nets, critics: Critics, obs, action):
+    """(Q_r, Q_c): min of the reward twins and max of the cost twins (Eq. 3.7)."""
+    q = jnp.min(nets.critic.apply(critics.reward, obs, action), 0)
+    qc = jnp.max(nets.critic.apply(critics.cost, obs, action), 0)
+    return q, qc
+
+
+def policy_cost(nets, actor, critics: Critics, obs, key):
+    """E_B[Q_c(s, a)], a ~ π_φ with the noise of ``key``: the Q_c of the dual step (Eq. 3.11)."""
+    a, _ = sac.policy_sample(nets, actor, obs, key)
+    return jnp.mean(jnp.max(nets.critic.apply(critics.cost, obs, a), 0))
+
+
+def lagrangian_loss(nets, actor, critics: Critics, obs, key, nu, epsilon, alpha):
+    """Negated Lagrangian of Eq. 3.2 on a batch: E[α log π − Q_r + ν (Q_c − ε)]."""
+    a, logp = sac.policy_sample(nets, actor, obs, key)
+    q, qc = q_values(nets, critics, obs, a)
+    return jnp.mean(alpha * logp - q + nu * (qc - epsilon)), (jnp.mean(logp), jnp.mean(qc))
+
+
+def inner_step(nets, actor, actor_opt, nu, epsilon, alpha, critics: Critics, obs, key, hp,
+               inner: str = "rmsprop", dual_first: bool = True, nu_through_actor: bool = False):
+    """ν' then φ' (Eq. 3.3, 3.11-3.13); returns ``(actor', actor_opt', ν', aux)``.
+
+    ``dual_first=False`` steps φ with the old ν (RCPO's ordering) and still
+    returns ν'. ``nu_through_actor=True`` differentiates ν'(φ) inside ∇_φ as
+    Eq. 3.12 does (the 2β_ν term); the default treats ν' as a constant.
+    Pure in every argument, so ``jax.grad`` w.r.t. ``epsilon``/``alpha`` works.
+    """
+    if inner not in INNER_OPTIMIZERS:
+        raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
+    qc_now = policy_cost(nets, actor, critics, obs, key)
+    nu_new = dual_step(nu, qc_now, epsilon, hp["nu_lr"])
+    nu_actor = nu_new if dual_first else nu
+
+    def loss(p):
+        if nu_through_actor:
+            nu_p = dual_step(nu, policy_cost(nets, p, critics, obs, key), epsilon, hp["nu_lr"])
+            return lagrangian_loss(nets, p, critics, obs, key, nu_p, epsilon, alpha)
+        return lagrangian_loss(nets, p, critics, obs, key, nu_actor, epsilon, alpha)
+
+    (value, (logp, _)), grads = jax.value_and_grad(loss, has_aux=True)(actor)
+    step = optim.OPTIMIZERS[inner][1]
+    actor_new, opt_new = step(actor, grads, actor_opt, hp["actor_lr"])
+    return actor_new, opt_new, nu_new, {"actor_loss": value, "logp": logp, "qc_policy": qc_now}
+
+
+def meta_objective_epsilon(nets, actor_new, nu_new, critics: Critics, meta_obs, meta_key,
+                           objective: str = "linear", detach_nu: bool = True):
+    """J_ε(π_φ') on B' with a ~ π_φ': Eq. 3.5 (``"linear"``) or Eq. 3.9 (``"nonlinear"``).
+
+    ``detach_nu`` is ν'_copy = stop_gradient(ν') (Eq. 3.5); turning it off is for
+    tests only.
+    """
+    a, _ = sac.policy_sample(nets, actor_new, meta_obs, meta_key)
+    q, qc = q_values(nets, critics, meta_obs, a)
+    if objective == "linear":
+        nu_copy = jax.lax.stop_gradient(nu_new) if detach_nu else nu_new
+        return jnp.mean(nu_copy * qc - q)
+    if objective == "nonlinear":
+        return jnp.mean(jnp.where(q < 0, q * qc, q * (1.0 - qc)))
+    raise ValueError(f"unknown epsilon objective {objective!r}")
+
+
+def meta_objective_alpha(nets, actor_new, nu_new, epsilon_new, critics: Critics, init_obs):
+    """J_α = E_D₀[Q_r(s₀, π^det_φ') − ν' (Q_c(s₀, π^det_φ') − ε')]  (Eq. 3.6)."""
+    a = sac.policy_mode(nets, actor_new, init_obs)
+    q, qc = q_values(nets, critics, init_obs, a)
+    return jnp.mean(q - nu_new * (qc - epsilon_new))
+
+
+def epsilon_objective(epsilon, alpha, inp: MetaInputs, nets, inner="rmsprop", objective="linear",
+                      detach_nu=True, nu_through_actor=False, nu_copy=None):
+    """J_ε as a pure function of ε through the whole inner step; aux = inner_step's output.
+
+    ``nu_copy`` replaces ν'_copy by a given number: the function whose plain
+    derivative (e.g. by finite differences) the stop-gradient form's is.
+    """
+    out = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, epsilon, alpha, inp.critics, inp.obs,
+                     inp.key, inp.hp, inner, nu_through_actor=nu_through_actor)
+    j = meta_objective_epsilon(nets, out[0], out[2] if nu_copy is None else nu_copy, inp.critics,
+                               inp.meta_obs, inp.meta_key, objective, detach_nu)
+    return j, out
+
+
+def alpha_objective(alpha, epsilon, epsilon_new, inp: MetaInputs, nets, inner="rmsprop",
+                    dual_first=True, nu_through_actor=False):
+    """J_α as a pure function of α through the inner step (taken with ε); ε' is a constant."""
+    out = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, epsilon, alpha, inp.critics, inp.obs,
+                     inp.key, inp.hp, inner, dual_first, nu_through_actor)
+    nu_used = out[2] if dual_first else inp.nu
+    return meta_objective_alpha(nets, out[0], nu_used, epsilon_new, inp.critics, inp.init_obs), out
+
+
+def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_size: int) -> MetaInputs:
+    k_inner, k_meta, k_meta_noise, k_init = jax.random.split(key, 4)
+    return MetaInputs(
+        actor=state.actor, actor_opt=state.actor_opt, nu=state.nu,
+        critics=Critics(state.critic, state.cost_critic), obs=batch_obs, key=k_inner,
+        meta_obs=ring_sample(buffers.main, k_meta, batch_size)["obs"],  # B', resampled (line 17)
+        meta_key=k_meta_noise,
+        init_obs=ring_sample(buffers.initial, k_init, batch_size),  # s₀ ∼ D₀ (line 19)
+        hp=state.hp,
+    )
+
+
+def clip_alpha(alpha, hp):
+    return jnp.clip(alpha, hp["alpha_min"], 1.0)
+
+
+def init_meta(nets, key, spec: Spec, hp: dict, inner: str, epsilon_key: str = "epsilon0") -> sac.SACState:
+    state = sac.init_common(nets, key, spec, hp, with_cost_critic=True)
+    opt_init = optim.OPTIMIZERS[inner][0]
+    return state.replace(actor_opt=opt_init(state.actor), nu=state.hp["nu0"],
+                         epsilon=state.hp[epsilon_key])
+
+
+def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
+                      objective: str = "linear", name: str = "meta_sac_lag") -> Agent:
+    """Meta SAC-Lag; ``inner`` and ``objective`` are static (one registry name each)."""
+    if inner not in INNER_OPTIMIZERS:
+        raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
+    nets = sac.make_nets(cfg, spec)
+
+    def init(key, spec_, hp):
+        return init_meta(nets, key, spec_, hp, inner)
+
+    def update(state: sac.SACState, buffers: Buffers, key):
+        k_batch, k_cost, k_critic, k_meta = jax.random.split(key, 4)
+        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)  # B ⊂ D
+        cost_batch = union_sample(buffers.main, buffers.safety, k_cost, cfg.batch_size)  # D ∪ D_c
+        state, metrics = sac.train_critics(nets, state, batch, cost_batch, k_critic)
+        inp = meta_inputs(state, batch["obs"], buffers, k_meta, cfg.batch_size)
+        hp = state.hp
+        alpha = jnp.exp(state.log_alpha)
+
+        (j_eps, (actor, actor_opt, nu, aux)), g_eps = jax.value_and_grad(epsilon_objective, has_aux=True)(
+            state.epsilon, alpha, inp, nets, inner, objective)
+        epsilon = state.epsilon + hp["epsilon_lr"] * g_eps
+        (j_alpha, _), g_alpha = jax.value_and_grad(alpha_objective, has_aux=True)(
+            alpha, state.epsilon, epsilon, inp, nets, inner)
+        alpha_new = clip_alpha(alpha + hp["alpha_lr"] * g_alpha, hp)
+
+        state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu, epsilon=epsilon,
+                              log_alpha=jnp.log(alpha_new))
+        metrics.update(actor_loss=aux["actor_loss"], entropy=-aux["logp"], qc_policy=aux["qc_policy"],
+                       j_epsilon=j_eps, j_alpha=j_alpha, epsilon_grad=g_eps, alpha_grad=g_alpha)
+        return sac.update_targets(state), metrics
+
+    return Agent(name, init, sac.make_act(nets), update, Routing(main_keeps_violations=False),
+                 dict(META_HPARAMS), sac.common_scalars)
+
+
+def make_meta_sac_lag_sgd(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """Meta SAC-Lag with plain SGD inner steps (the setting of §3.3.3's closed forms)."""
+    return make_meta_sac_lag(cfg, spec, inner="sgd", name="meta_sac_lag_sgd")
+
+
+def make_meta_sac_lag_nl(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """Meta SAC-Lag with the nonlinear ε objective J_ε^nl (Eq. 3.9)."""
+    return make_meta_sac_lag(cfg, spec, objective="nonlinear", name="meta_sac_lag_nl")

@@ -1,0 +1,96 @@
+"""RCPO baselines of thesis §3.3.1: RCPO-SACv2 and RCPO-MetaSAC.
+
+Both act on the RCPO value Q̂(s, a) = Q_r(s, a) − ν Q_c(s, a) (Eq. 2.40), with
+Q_r the min of the twin reward critics and Q_c the max of the twin cost
+critics, both trained on D (which keeps every transition, like SACv2-Lag).
+
+* ``rcpo_sac`` (RCPO-SACv2): the actor descends E_B[α log π − Q̂] with the
+  *current* ν (RCPO's two-timescale ordering: the policy first, then the
+  multiplier), ν' = max(0, ν + β_ν (E_B[Q_c] − ε)) (Eq. 3.11) and α by the
+  SACv2 temperature objective (Eq. 2.33). With separate critics the actor's
+  gradient equals the Lagrangian's (the ε term is constant in φ), so the
+  difference from SACv2-Lag is the ordering (ν, not ν', in the actor step) and
+  the tuned ν₀ of Table 3.2's RCPO column.
+* ``rcpo_meta_sac`` (RCPO-MetaSAC): the same, but the actor step is the
+  differentiable RMSProp inner step of Meta SAC-Lag and α is meta-learned as
+  in Meta SAC-Lag's α step with Q̂ as the meta-objective:
+  α' = clip(α + β_α ∇_α E_D₀[Q̂(s₀, π^det_φ'(α))], α_min, 1).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jsrl.agents import sac
+from jsrl.agents.base import Agent, Routing, Spec
+from jsrl.agents.meta_sac_lag import (META_HPARAMS, alpha_objective, clip_alpha, init_meta,
+                                      meta_inputs, q_values, Critics)
+from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step, init_lagrangian
+from jsrl.train.replay import Buffers, ring_sample
+
+RCPO_HPARAMS = dict(LAG_HPARAMS)  # ε fixed, ν₀ per task (Table 3.2, RCPO column)
+
+RCPO_META_HPARAMS = {
+    **LAG_HPARAMS,
+    **{k: META_HPARAMS[k] for k in ("alpha0", "alpha_lr", "alpha_min")},  # β_α, α₀ = 1, α_min
+}
+
+
+def rcpo_actor_loss(nets, actor, critics: Critics, obs, key, nu, alpha):
+    """E_B[α log π − Q̂], Q̂ = Q_r − ν Q_c (Eq. 2.40); aux = (log π, Q_c) batch means."""
+    a, logp = sac.policy_sample(nets, actor, obs, key)
+    q, qc = q_values(nets, critics, obs, a)
+    return jnp.mean(alpha * logp - (q - nu * qc)), (logp, jnp.mean(qc))
+
+
+def make_rcpo_sac(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    nets = sac.make_nets(cfg, spec)
+    target_entropy = -float(spec.action_size)
+
+    def init(key, spec_, hp):
+        return init_lagrangian(nets, key, spec_, hp)
+
+    def update(state: sac.SACState, buffers: Buffers, key):
+        k_batch, k_critic, k_actor = jax.random.split(key, 3)
+        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
+        state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
+        alpha = jnp.exp(state.log_alpha)
+        critics = Critics(state.critic, state.cost_critic)
+        actor, actor_opt, pi_loss, (logp, qc_now) = sac.adam_apply(
+            lambda p: rcpo_actor_loss(nets, p, critics, batch["obs"], k_actor, state.nu, alpha),
+            state.actor, state.actor_opt, state.hp["actor_lr"])
+        # Same noise as the actor loss: qc_now is E_B[Q_c] at the pre-step policy.
+        nu = dual_step(state.nu, qc_now, state.epsilon, state.hp["nu_lr"])
+        state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu)
+        state, m_alpha = sac.train_temperature(state, logp, target_entropy)
+        metrics.update(m_alpha, actor_loss=pi_loss, entropy=-jnp.mean(logp), qc_policy=qc_now)
+        return sac.update_targets(state), metrics
+
+    return Agent("rcpo_sac", init, sac.make_act(nets), update, Routing(True), dict(RCPO_HPARAMS),
+                 sac.common_scalars)
+
+
+def make_rcpo_meta_sac(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop") -> Agent:
+    nets = sac.make_nets(cfg, spec)
+
+    def init(key, spec_, hp):
+        return init_meta(nets, key, spec_, hp, inner, epsilon_key="epsilon")
+
+    def update(state: sac.SACState, buffers: Buffers, key):
+        k_batch, k_critic, k_meta = jax.random.split(key, 3)
+        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
+        state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
+        inp = meta_inputs(state, batch["obs"], buffers, k_meta, cfg.batch_size)
+        alpha = jnp.exp(state.log_alpha)
+        # ε' = 0 turns J_α of Eq. 3.6 into E_D₀[Q_r − ν Q_c] = E_D₀[Q̂]; ν is the actor step's.
+        (j_alpha, (actor, actor_opt, nu, aux)), g_alpha = jax.value_and_grad(alpha_objective, has_aux=True)(
+            alpha, state.epsilon, 0.0, inp, nets, inner, False)
+        alpha_new = clip_alpha(alpha + state.hp["alpha_lr"] * g_alpha, state.hp)
+        state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu, log_alpha=jnp.log(alpha_new))
+        metrics.update(actor_loss=aux["actor_loss"], entropy=-aux["logp"], qc_policy=aux["qc_policy"],
+                       j_alpha=j_alpha, alpha_grad=g_alpha)
+        return sac.update_targets(state), metrics
+
+    return Agent("rcpo_meta_sac", init, sac.make_act(nets), update, Routing(True),
+                 dict(RCPO_META_HPARAMS), sac.common_scalars)
