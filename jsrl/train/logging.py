@@ -61,6 +61,20 @@ class MetricsWriter:
                 f.writelines(lines)
             os.replace(tmp, path)
 
+    def _widen_csv(self, fields: list[str]) -> None:
+        """(Re)write the CSV header with ``fields``; earlier rows get blanks in new columns."""
+        old_rows = []
+        if os.path.exists(self.csv_path):
+            with open(self.csv_path, newline="") as f:
+                old_rows = list(csv.DictReader(f))
+        tmp = self.csv_path + ".tmp"
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, restval="")
+            writer.writeheader()
+            writer.writerows(old_rows)
+        os.replace(tmp, self.csv_path)
+        self._fields = fields
+
     def write(self, env_steps: int, metrics: dict, extra: dict) -> list[dict]:
         """``metrics``: name -> array over runs. Returns the rows written."""
         rows = []
@@ -69,10 +83,9 @@ class MetricsWriter:
             row.update({k: _scalar(v) for k, v in extra.items()})
             row.update({k: _scalar(v[i]) for k, v in sorted(metrics.items())})
             rows.append(row)
-        if self._fields is None:
-            self._fields = list(rows[0].keys())
-            with open(self.csv_path, "w", newline="") as f:
-                csv.writer(f).writerow(self._fields)
+        new_fields = [k for k in rows[0] if k not in (self._fields or [])]
+        if new_fields:
+            self._widen_csv((self._fields or []) + new_fields)
         with open(self.csv_path, "a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=self._fields, extrasaction="ignore", restval="")
             for row in rows:

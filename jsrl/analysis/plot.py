@@ -1,0 +1,98 @@
+"""Learning curves from run directories: ``python -m jsrl.plot RUN_DIR... [--out FILE]``.
+
+One column per metric (training return, violation rate, and the tuned
+hyperparameters present: α, ν, ε, λ), one line per run directory (or per sweep
+value), mean over seeds with a ±1 std band. Reads ``metrics.csv`` only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+PANELS = [
+    ("episode_return", "training episode return"),
+    ("eval_return", "deterministic eval return"),
+    ("violation_rate", "violation rate (per chunk)"),
+    ("alpha", "α"),
+    ("nu", "ν"),
+    ("epsilon", "ε"),
+    ("lam", "λ"),
+]
+
+
+def load_curves(run_dir: str) -> dict:
+    """{group label: {metric: (steps, mean, std)}} for one run directory."""
+    with open(os.path.join(run_dir, "config.json")) as f:
+        cfg = json.load(f)
+    sweep_key = cfg["sweep"]["key"] if cfg.get("sweep") else None
+    by_group: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(dict)))
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as f:
+        for row in csv.DictReader(f):
+            group = f"{cfg['algo']} {sweep_key}={row[sweep_key]}" if sweep_key else cfg["algo"]
+            step = int(row["env_steps"])
+            for metric, _ in PANELS:
+                if row.get(metric) not in (None, ""):
+                    by_group[group][metric][step][int(row["run"])] = float(row[metric])
+    curves = {}
+    for group, metrics in by_group.items():
+        curves[group] = {}
+        for metric, per_step in metrics.items():
+            steps = np.array(sorted(per_step))
+            vals = [np.array(list(per_step[s].values())) for s in steps]
+            curves[group][metric] = (steps, np.array([v.mean() for v in vals]), np.array([v.std() for v in vals]))
+    return curves
+
+
+def plot(run_dirs: list[str], out: str, title: str = "") -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    all_curves = {}
+    for d in run_dirs:
+        for group, c in load_curves(d).items():
+            all_curves[group if group not in all_curves else f"{group} ({d})"] = c
+    present = [(m, label) for m, label in PANELS if any(m in c for c in all_curves.values())]
+    fig, axes = plt.subplots(1, len(present), figsize=(4 * len(present), 3.2), squeeze=False)
+    for ax, (metric, label) in zip(axes[0], present):
+        for group, curves in all_curves.items():
+            if metric not in curves:
+                continue
+            steps, mean, std = curves[metric]
+            ax.plot(steps, mean, label=group)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+        ax.set_title(label)
+        ax.set_xlabel("env steps per seed")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m jsrl.plot", description=__doc__)
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", default="curves.png")
+    p.add_argument("--title", default="")
+    a = p.parse_args(argv)
+    for d in a.run_dirs:
+        if not os.path.isfile(os.path.join(d, "metrics.csv")):
+            sys.stderr.write(f"error: {d} has no metrics.csv (not a jsrl run directory)\n")
+            return 2
+    print(plot(a.run_dirs, a.out, a.title))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
