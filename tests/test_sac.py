@@ -8,7 +8,7 @@ import pytest
 from jsrl.agents import sac
 from jsrl.agents.base import Spec
 from jsrl.agents.networks import sample_tanh_gaussian
-from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step, init_lagrangian
+from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step, dual_then_actor_loss, init_lagrangian
 
 SPEC = Spec(3, 2)
 NET = sac.NetConfig(hidden=(8,), batch_size=4)
@@ -78,3 +78,24 @@ def test_temperature_rises_when_entropy_below_target(state_and_nets):
     assert float(new.log_alpha) > float(state.log_alpha)
     new, _ = sac.train_temperature(state, jnp.full((16,), -10.0), target_entropy=-2.0)
     assert float(new.log_alpha) < float(state.log_alpha)
+
+
+def test_actor_gradient_treats_the_updated_multiplier_as_a_constant(state_and_nets):
+    """ν' = dual_step(Q_c at the current φ) enters the actor loss as a number (dual ascent)."""
+    state, nets = state_and_nets
+    obs = jax.random.normal(jax.random.PRNGKey(1), (6, 3))
+    key = jax.random.PRNGKey(2)
+    alpha = 0.3
+    (_, (_, qc_mean, nu)), grads = jax.value_and_grad(
+        lambda p: dual_then_actor_loss(nets, p, state, obs, key, alpha), has_aux=True)(state.actor)
+    np.testing.assert_allclose(nu, max(0.0, float(state.nu) + float(state.hp["nu_lr"]) * (float(qc_mean) - float(state.epsilon))), rtol=1e-6)
+
+    def fixed_nu_loss(p):
+        a, logp = sac.policy_sample(nets, p, obs, key)
+        q = jnp.min(nets.critic.apply(state.critic, obs, a), 0)
+        qc = jnp.max(nets.critic.apply(state.cost_critic, obs, a), 0)
+        return jnp.mean(alpha * logp - q + float(nu) * (qc - state.epsilon))
+
+    expected = jax.grad(fixed_nu_loss)(state.actor)
+    for g, e in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(expected)):
+        np.testing.assert_allclose(g, e, rtol=1e-5, atol=1e-7)

@@ -165,7 +165,11 @@ def train_critics(nets, state: SACState, batch, cost_batch, key, reward=None):
     state = state.replace(critic=critic, critic_opt=critic_opt)
     metrics = {"critic_loss": q_loss}
     if state.cost_critic is not None:
-        cnext_a, _ = policy_sample(nets, state.actor, cost_batch["next_obs"], k2)
+        # Same batch for both pairs (SAC-Lag, RCPO): reuse a' ~ π(s') rather than sample twice.
+        if cost_batch is batch:
+            cnext_a = next_a
+        else:
+            cnext_a, _ = policy_sample(nets, state.actor, cost_batch["next_obs"], k2)
         cost_critic, cost_opt, qc_loss, _ = adam_apply(
             lambda p: (cost_critic_loss(nets, p, state, cost_batch, cnext_a), None),
             state.cost_critic,

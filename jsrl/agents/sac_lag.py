@@ -42,13 +42,19 @@ def dual_step(nu, qc_mean, epsilon, nu_lr):
     return jnp.maximum(nu + nu_lr * (qc_mean - epsilon), 0.0)
 
 
-def lagrangian_actor_loss(nets, actor_params, state: sac.SACState, obs, key, nu, epsilon, alpha):
-    """Negated Lagrangian of Eq. 3.2 on a batch; returns (loss, (logp, Q_c mean))."""
+def dual_then_actor_loss(nets, actor_params, state: sac.SACState, obs, key, alpha):
+    """Steps 2-3 in one pass: ν' from Q_c at the current policy's actions, then the
+    Lagrangian with ν' (a constant for ∇_φ: plain dual ascent, not Eq. 3.12's
+    derivative through ν'). Evaluated at the current φ the actions and Q_c are
+    exactly those the dual step needs, so no second forward pass is spent on them.
+    Returns (loss, (logp, Q_c mean, ν'))."""
     a, logp = sac.policy_sample(nets, actor_params, obs, key)
     q = jnp.min(nets.critic.apply(state.critic, obs, a), 0)
     qc = jnp.max(nets.critic.apply(state.cost_critic, obs, a), 0)
-    loss = jnp.mean(alpha * logp - q + nu * (qc - epsilon))
-    return loss, (logp, jnp.mean(qc))
+    qc_mean = jnp.mean(qc)
+    nu = dual_step(state.nu, jax.lax.stop_gradient(qc_mean), state.epsilon, state.hp["nu_lr"])
+    loss = jnp.mean(alpha * logp - q + nu * (qc - state.epsilon))
+    return loss, (logp, qc_mean, nu)
 
 
 def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
@@ -63,15 +69,9 @@ def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
         batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
         state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
 
-        # Step 2: the dual step uses Q_c at the *current* policy's actions; the
-        # same key makes them the actions the actor loss below differentiates.
-        a, _ = sac.policy_sample(nets, state.actor, batch["obs"], k_actor)
-        qc_now = jnp.mean(jnp.max(nets.critic.apply(state.cost_critic, batch["obs"], a), 0))
-        nu = dual_step(state.nu, qc_now, state.epsilon, state.hp["nu_lr"])
-
         alpha = jnp.exp(state.log_alpha)
-        actor, actor_opt, pi_loss, (logp, _) = sac.adam_apply(
-            lambda p: lagrangian_actor_loss(nets, p, state, batch["obs"], k_actor, nu, state.epsilon, alpha),
+        actor, actor_opt, pi_loss, (logp, qc_now, nu) = sac.adam_apply(
+            lambda p: dual_then_actor_loss(nets, p, state, batch["obs"], k_actor, alpha),
             state.actor,
             state.actor_opt,
             state.hp["actor_lr"],
