@@ -24,6 +24,7 @@ from jsrl.agents.sac import NetConfig, make_sac
 from jsrl.agents.sac_lag import make_sac_lag
 from jsrl.agents.meta_sac_lag import make_meta_sac_lag, make_meta_sac_lag_nl, make_meta_sac_lag_sgd
 from jsrl.agents.rcpo import make_rcpo_meta_sac, make_rcpo_sac
+from jsrl.agents.sorl import make_sac_c, make_sorl
 from jsrl.train.loop import LoopConfig
 
 
@@ -40,6 +41,8 @@ ALGOS: dict[str, tuple[Callable, str]] = {
     "meta_sac_lag_nl": (make_meta_sac_lag_nl, "Meta SAC-Lag with the nonlinear epsilon objective J_nl (Eq. 3.9)"),
     "rcpo_sac": (make_rcpo_sac, "RCPO-SACv2: actor on Q_r - nu Q_c (Eq. 2.40), SACv2 temperature, dual step on nu"),
     "rcpo_meta_sac": (make_rcpo_meta_sac, "RCPO-MetaSAC: RCPO-SACv2 with alpha meta-learned on Q_r - nu Q_c"),
+    "sac_c": (make_sac_c, "SAC+C: reward -C on a violation (Eq. 4.1), C nearest above Eq. 4.2 from running r_min, r_max"),
+    "sorl": (make_sorl, "SORL (Algorithm 2): shaped reward Eq. 4.6-4.7, lambda set from the target delta (Eq. 4.9)"),
 }
 
 # Per-task hyperparameter defaults. Table 3.2 gives (epsilon, nu0) only for
