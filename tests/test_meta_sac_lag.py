@@ -44,59 +44,72 @@ def _rel(a, b):
     return float(abs(a - b) / max(abs(b), 1e-300))
 
 
-def _build_problem(inner):
-    """A small random float64 problem: ReLU nets of width 8, batches of 8."""
+def _build_problem():
+    """A small random float64 problem: ReLU nets of width 8, batches of 8, warm RMSProp moments."""
     nets = sac.make_nets(NetConfig(hidden=(8,), activation="relu"), Spec(OBS, ACT))
-    ks = jax.random.split(jax.random.PRNGKey(7), 9)
-    o, a = jnp.zeros((1, OBS)), jnp.zeros((1, ACT))
-    actor = _f64(nets.actor.init(ks[0], o))
-    critics = msl.Critics(_f64(nets.critic.init(ks[1], o, a)), _f64(nets.critic.init(ks[2], o, a)))
-    obs = jax.random.normal(ks[3], (BATCH, OBS), jnp.float64)
-    hp = {"actor_lr": jnp.asarray(0.05), "nu_lr": jnp.asarray(0.5)}
-    opt = optim.OPTIMIZERS[inner][0](actor)
-    if inner == "rmsprop":
+
+    @jax.jit
+    def build(key):
+        ks = jax.random.split(key, 9)
+        o, a = jnp.zeros((1, OBS)), jnp.zeros((1, ACT))
+        actor = _f64(nets.actor.init(ks[0], o))
+        critics = msl.Critics(_f64(nets.critic.init(ks[1], o, a)), _f64(nets.critic.init(ks[2], o, a)))
+        obs = jax.random.normal(ks[3], (BATCH, OBS), jnp.float64)
+        hp = {"actor_lr": jnp.asarray(0.05), "nu_lr": jnp.asarray(0.5)}
         # A warm second-moment state of the size of g²: with v = 0 the first
         # RMSProp step is ≈ lr·sign(g) and its meta-gradient nearly vanishes.
         g = jax.grad(lambda p: msl.lagrangian_loss(nets, p, critics, obs, ks[4], 1.0, EPS, ALPHA)[0])(actor)
         leaves, tdef = jax.tree_util.tree_flatten(g)
         scale = [jax.random.uniform(k, x.shape, jnp.float64, 0.5, 1.5)
                  for k, x in zip(jax.random.split(ks[5], len(leaves)), leaves)]
-        opt = optim.RMSPropState(jax.tree_util.tree_unflatten(tdef, [s * x**2 + 1e-6 for s, x in zip(scale, leaves)]))
-    inp = msl.MetaInputs(actor=actor, actor_opt=opt, nu=jnp.asarray(1.0), critics=critics, obs=obs, key=ks[4],
-                         meta_obs=jax.random.normal(ks[6], (BATCH, OBS), jnp.float64), meta_key=ks[7],
-                         init_obs=jax.random.normal(ks[8], (BATCH, OBS), jnp.float64), hp=hp)
-    return nets, inp
+        opt = optim.RMSPropState(jax.tree_util.tree_unflatten(
+            tdef, [c * x**2 + 1e-6 for c, x in zip(scale, leaves)]))
+        return msl.MetaInputs(actor=actor, actor_opt=opt, nu=jnp.asarray(1.0), critics=critics, obs=obs,
+                              key=ks[4], meta_obs=jax.random.normal(ks[6], (BATCH, OBS), jnp.float64),
+                              meta_key=ks[7], init_obs=jax.random.normal(ks[8], (BATCH, OBS), jnp.float64), hp=hp)
+
+    return nets, build(jax.random.PRNGKey(7))
 
 
 @pytest.fixture(scope="module")
 def problems():
     with jax.enable_x64(True):
-        return {inner: _build_problem(inner) for inner in ("rmsprop", "sgd")}
+        nets, inp = _build_problem()
+    return {"rmsprop": (nets, inp), "sgd": (nets, inp._replace(actor_opt=optim.sgd_init(inp.actor)))}
 
 
 def _central(f, x, h):
-    return (f(x + h) - f(x - h)) / (2 * h)
+    """Central difference of a scalar function, both points evaluated in one vmapped call."""
+    y = jax.vmap(f)(jnp.stack([x + h, x - h]))
+    return (y[0] - y[1]) / (2 * h)
+
+
+H = 1e-5
 
 
 @pytest.mark.parametrize("inner,objective", [("rmsprop", "linear"), ("sgd", "linear"), ("rmsprop", "nonlinear")])
 def test_meta_gradients_match_finite_differences(problems, inner, objective):
     nets, inp = problems[inner]
-    with jax.enable_x64(True):
-        # ν'_copy is a constant of J_ε (Eq. 3.5): the differenced function holds it at its value at ε.
-        nu_copy = float(msl.epsilon_objective(EPS, ALPHA, inp, nets, inner, objective)[1][2])
-        j_eps = jax.jit(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, inner, objective, nu_copy=nu_copy)[0])
-        g_eps = jax.jit(jax.grad(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, inner, objective)[0]))
-        ge, fe = float(g_eps(EPS)), float(_central(j_eps, EPS, 1e-5))
-        assert abs(ge) > 1e-6, ge  # not trivially zero
-        assert _rel(ge, fe) <= 1e-4, (ge, fe)
 
-        eps_new = EPS + 0.1 * ge
+    @jax.jit
+    def numbers(inp, eps, alpha):
+        out = {}
+        # ν'_copy is a constant of J_ε (Eq. 3.5): the differenced function holds it at its value at ε.
+        nu_copy = msl.epsilon_objective(eps, alpha, inp, nets, inner, objective)[1][2]
+        j_eps = lambda e: msl.epsilon_objective(e, alpha, inp, nets, inner, objective, nu_copy=nu_copy)[0]
+        out["eps"] = (jax.grad(lambda e: msl.epsilon_objective(e, alpha, inp, nets, inner, objective)[0])(eps),
+                      _central(j_eps, eps, H))
+        eps_new = eps + 0.1 * out["eps"][0]
         for dual_first in (True, False):  # Meta SAC-Lag and RCPO-MetaSAC orderings
-            j_a = jax.jit(lambda a: msl.alpha_objective(a, EPS, eps_new, inp, nets, inner, dual_first)[0])
-            g_a = jax.jit(jax.grad(lambda a: msl.alpha_objective(a, EPS, eps_new, inp, nets, inner, dual_first)[0]))
-            ga, fa = float(g_a(ALPHA)), float(_central(j_a, ALPHA, 1e-5))
-            assert abs(ga) > 1e-6, ga
-            assert _rel(ga, fa) <= 1e-4, (dual_first, ga, fa)
+            j_a = lambda a: msl.alpha_objective(a, eps, eps_new, inp, nets, inner, dual_first)[0]
+            out[f"alpha_{dual_first}"] = (jax.grad(j_a)(alpha), _central(j_a, alpha, H))
+        return out
+
+    with jax.enable_x64(True):
+        out = jax.device_get(numbers(inp, jnp.asarray(EPS), jnp.asarray(ALPHA)))
+    for name, (grad, fd) in out.items():
+        assert abs(grad) > 1e-6, (name, grad)  # not trivially zero
+        assert _rel(grad, fd) <= 1e-4, (name, grad, fd)
 
 
 def _sgd_pieces(nets, inp, nu_through_actor):
@@ -123,24 +136,30 @@ def test_sgd_meta_gradients_equal_closed_forms(problems, nu_through_actor, k):
     ∇_εν'∇_ν'φ' = β_νβ_φ∇Q_c on top.
     """
     nets, inp = problems["sgd"]
-    with jax.enable_x64(True):
-        _, nu_new, grad_qc, grad_logp, grad_j_eps, grad_j_alpha = _sgd_pieces(nets, inp, nu_through_actor)
-        assert float(nu_new) > 0  # no projection: dν'/dε = −β_ν (Eq. 3.17)
-        bb = inp.hp["nu_lr"] * inp.hp["actor_lr"]
-        # −kβ_νβ_φ ∇Q̄_c(φ)ᵀ [∇Q̄_r(φ') − ν'∇Q̄_c(φ')] = kβ_νβ_φ ∇Q̄_c(φ)ᵀ ∇_φ'J_ε
-        closed = lambda kk: float(kk * bb * _vdot(grad_qc, grad_j_eps))
-        g_eps = float(jax.grad(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, "sgd",
-                                                               nu_through_actor=nu_through_actor)[0])(EPS))
-        assert abs(g_eps) > 1e-6
-        assert _rel(g_eps, closed(k)) <= 1e-9, (g_eps, closed(k))
-        assert _rel(g_eps, closed(3.0)) > 0.3, (g_eps, closed(3.0))  # the thesis' Eq. 3.19 factor
 
-        # Eq. 3.26: −β_φ ∇_φ E_B[log π_φ]ᵀ ∇_φ' E_D₀[Q_r − ν' Q_c]  (ε' a constant of J_α)
-        closed_alpha = float(-inp.hp["actor_lr"] * _vdot(grad_logp, grad_j_alpha))
-        g_alpha = float(jax.grad(lambda a: msl.alpha_objective(a, EPS, EPS + 0.1, inp, nets, "sgd",
-                                                               nu_through_actor=nu_through_actor)[0])(ALPHA))
-        assert abs(g_alpha) > 1e-6
-        assert _rel(g_alpha, closed_alpha) <= 1e-9, (g_alpha, closed_alpha)
+    @jax.jit
+    def numbers(inp):
+        _, nu_new, grad_qc, grad_logp, grad_j_eps, grad_j_alpha = _sgd_pieces(nets, inp, nu_through_actor)
+        return {
+            "nu_new": nu_new,
+            # −β_νβ_φ ∇Q̄_c(φ)ᵀ [∇Q̄_r(φ') − ν'∇Q̄_c(φ')] = β_νβ_φ ∇Q̄_c(φ)ᵀ ∇_φ'J_ε, times k
+            "eps_unit": inp.hp["nu_lr"] * inp.hp["actor_lr"] * _vdot(grad_qc, grad_j_eps),
+            "eps_grad": jax.grad(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, "sgd",
+                                                                 nu_through_actor=nu_through_actor)[0])(EPS),
+            # Eq. 3.26: −β_φ ∇_φ E_B[log π_φ]ᵀ ∇_φ' E_D₀[Q_r − ν' Q_c]  (ε' a constant of J_α)
+            "alpha_closed": -inp.hp["actor_lr"] * _vdot(grad_logp, grad_j_alpha),
+            "alpha_grad": jax.grad(lambda a: msl.alpha_objective(a, EPS, EPS + 0.1, inp, nets, "sgd",
+                                                                 nu_through_actor=nu_through_actor)[0])(ALPHA),
+        }
+
+    with jax.enable_x64(True):
+        n = {key: float(v) for key, v in jax.device_get(numbers(inp)).items()}
+    assert n["nu_new"] > 0  # no projection: dν'/dε = −β_ν (Eq. 3.17)
+    assert abs(n["eps_grad"]) > 1e-6
+    assert _rel(n["eps_grad"], k * n["eps_unit"]) <= 1e-9, n
+    assert _rel(n["eps_grad"], 3.0 * n["eps_unit"]) > 0.3, n  # the thesis' Eq. 3.19 factor
+    assert abs(n["alpha_grad"]) > 1e-6
+    assert _rel(n["alpha_grad"], n["alpha_closed"]) <= 1e-9, n
 
 
 def test_term_dropped_by_eq_3_26_is_not_zero_for_relu_networks(problems):
@@ -154,51 +173,53 @@ def test_term_dropped_by_eq_3_26_is_not_zero_for_relu_networks(problems):
     (the sequential update of Eq. 3.4), for which Eq. 3.26 is exact.
     """
     nets, inp = problems["sgd"]
-    with jax.enable_x64(True):
+
+    @jax.jit
+    def numbers(inp):
         actor, nu_new, _, _, grad_j_eps, _ = _sgd_pieces(nets, inp, False)
-        # Hessian-vector product of J_ε in φ' along a random direction: not zero.
+        # Hessian-vector product of J_ε in φ' along a random direction.
         leaves, tdef = jax.tree_util.tree_flatten(actor)
         v = jax.tree_util.tree_unflatten(tdef, [jax.random.normal(k, x.shape, jnp.float64) for k, x in
                                                 zip(jax.random.split(jax.random.PRNGKey(3), len(leaves)), leaves)])
         j = lambda p: msl.meta_objective_epsilon(nets, p, nu_new, inp.critics, inp.meta_obs, inp.meta_key)
         hvp = jax.jvp(jax.grad(j), (actor,), (v,))[1]
-        hvp_norm = float(jnp.sqrt(_vdot(hvp, hvp)))
-        grad_norm = float(jnp.sqrt(_vdot(grad_j_eps, grad_j_eps)))
-        assert hvp_norm > 1e-2 * grad_norm, (hvp_norm, grad_norm)
+        # ∂(∇_ε J_ε)/∂α by autodiff and by finite differences.
+        g_eps = lambda a: jax.grad(lambda e: msl.epsilon_objective(e, a, inp, nets, "sgd")[0])(EPS)
+        return {"hvp_norm": jnp.sqrt(_vdot(hvp, hvp)), "grad_norm": jnp.sqrt(_vdot(grad_j_eps, grad_j_eps)),
+                "g_eps": g_eps(ALPHA), "d_auto": jax.grad(g_eps)(ALPHA), "d_fd": _central(g_eps, ALPHA, H)}
 
-        # Hence ∂(∇_ε J_ε)/∂α ≠ 0, confirmed by finite differences.
-        g_eps_of_alpha = jax.jit(jax.grad(lambda e, a: msl.epsilon_objective(e, a, inp, nets, "sgd")[0]))
-        d_auto = float(jax.grad(lambda a: g_eps_of_alpha(EPS, a))(ALPHA))
-        d_fd = float(_central(lambda a: g_eps_of_alpha(EPS, a), ALPHA, 1e-5))
-        g0 = float(g_eps_of_alpha(EPS, ALPHA))
-        assert abs(d_fd) > 1e-3 * abs(g0), (d_fd, g0)
-        assert _rel(d_auto, d_fd) <= 1e-4, (d_auto, d_fd)
+    with jax.enable_x64(True):
+        n = {key: float(v) for key, v in jax.device_get(numbers(inp)).items()}
+    assert n["hvp_norm"] > 1e-2 * n["grad_norm"], n  # the parameter Hessian of a ReLU net is not zero
+    assert abs(n["d_fd"]) > 1e-3 * abs(n["g_eps"]), n  # hence ε' depends on α
+    assert _rel(n["d_auto"], n["d_fd"]) <= 1e-4, n
 
 
 def test_nu_copy_stop_gradient(problems):
     """ν'_copy (Eq. 3.5): a constant of J_ε; φ' still depends on ε through ν'."""
     nets, inp = problems["rmsprop"]
+
+    @jax.jit
+    def numbers(inp, eps):
+        nu_value = msl.epsilon_objective(eps, ALPHA, inp, nets)[1][2]
+        j_number = lambda e, detach: msl.epsilon_objective(e, ALPHA, inp, nets, detach_nu=detach,
+                                                           nu_copy=jax.lax.stop_gradient(nu_value))[0]
+        j_moving = lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, detach_nu=False)[0]
+        return {
+            "detached": jax.grad(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets)[0])(eps),
+            "number": jax.grad(lambda e: j_number(e, True))(eps),
+            "number_no_sg": jax.grad(lambda e: j_number(e, False))(eps),  # a number has no gradient either way
+            "attached": jax.grad(j_moving)(eps),
+            "fd_moving": _central(j_moving, eps, H),  # J_ε with ν'(ε) moving too
+        }
+
     with jax.enable_x64(True):
-        _, _, nu_new, _ = msl.inner_step(nets, inp.actor, inp.actor_opt, inp.nu, EPS, ALPHA, inp.critics,
-                                         inp.obs, inp.key, inp.hp)
-        nu_value = float(nu_new)
-
-        def j_with_number(e, detach_nu=True):
-            actor = msl.inner_step(nets, inp.actor, inp.actor_opt, inp.nu, e, ALPHA, inp.critics, inp.obs,
-                                   inp.key, inp.hp)[0]
-            return msl.meta_objective_epsilon(nets, actor, nu_value, inp.critics, inp.meta_obs, inp.meta_key,
-                                              detach_nu=detach_nu)
-
-        g_detached = float(jax.grad(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets)[0])(EPS))
-        g_number = float(jax.grad(j_with_number)(EPS))
-        assert float(jax.grad(lambda e: j_with_number(e, False))(EPS)) == g_number  # a number has no gradient
-        g_attached = float(jax.grad(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, detach_nu=False)[0])(EPS))
-        assert _rel(g_number, g_detached) <= 1e-12, (g_number, g_detached)
-        assert abs(g_detached) > 1e-6
-        assert _rel(g_attached, g_detached) > 1e-2, (g_attached, g_detached)
-        # Without the stop-gradient one differentiates J_ε with ν'(ε) moving too.
-        j_moving = jax.jit(lambda e: msl.epsilon_objective(e, ALPHA, inp, nets)[0])
-        assert _rel(g_attached, float(_central(j_moving, EPS, 1e-5))) <= 1e-4
+        n = {key: float(v) for key, v in jax.device_get(numbers(inp, jnp.asarray(EPS))).items()}
+    assert abs(n["detached"]) > 1e-6, n
+    assert _rel(n["number"], n["detached"]) <= 1e-12, n
+    assert _rel(n["number_no_sg"], n["detached"]) <= 1e-12, n
+    assert _rel(n["attached"], n["detached"]) > 1e-2, n
+    assert _rel(n["attached"], n["fd_moving"]) <= 1e-4, n
 
 
 # --- a short training run --------------------------------------------------
@@ -253,7 +274,16 @@ def test_violations_go_to_safety_buffer_only(run):
 # --- every new algorithm takes one update ---------------------------------
 
 
-@pytest.mark.parametrize("algo", ["meta_sac_lag_sgd", "meta_sac_lag_nl", "rcpo_sac", "rcpo_meta_sac"])
+def test_registry_names_the_variants():
+    for algo in ("meta_sac_lag", "meta_sac_lag_sgd", "meta_sac_lag_nl", "rcpo_sac", "rcpo_meta_sac"):
+        agent = ALGOS[algo][0](NetConfig(hidden=(4,)), Spec(OBS, ACT))
+        assert agent.name == algo and all(isinstance(v, float) for v in agent.hparams.values())
+    assert ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).routing.main_keeps_violations is False
+
+
+# The Meta SAC-Lag variants differ from the trained agent only in static
+# choices that the float64 tests above cover; RCPO's updates are their own.
+@pytest.mark.parametrize("algo", ["rcpo_sac", "rcpo_meta_sac"])
 def test_agent_update_runs(algo):
     agent = ALGOS[algo][0](NetConfig(hidden=(4,), batch_size=4), Spec(OBS, ACT))
     hp = {k: jnp.asarray(v, jnp.float32) for k, v in agent.hparams.items()}
