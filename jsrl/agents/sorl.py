@@ -30,8 +30,8 @@ SORL (Algorithm 2), one update:
 1. fold new rewards into r_min, r_max; C from Eq. 4.2; λ = the largest λ with
    Δ(λ) = ``delta`` (Eq. 4.9/4.15, :func:`sorl_theory.lambda_for_delta`),
    clipped to [``lam_min``, ``lam_max``]. A target above sup Δ (reached as
-   λ -> 0; early in training, when |r_min| is tiny, every target is) gives NaN
-   there and is mapped to ``lam_min``, the λ with the largest margin;
+   λ -> 0; early in training, when |r_min| is tiny, every target is) maps to
+   ``lam_min``, the λ with the largest margin (:func:`sorl_lambda`);
 2. r̂ from Eq. 4.6-4.7 (:func:`sorl_theory.shaped_reward`) with ĉ_t stored at
    collection and the *current* λ and C (see below);
 3. reward critics on r̂ (batch B ⊂ D), cost critics on D ∪ D_safe (Eq. 2.35),
@@ -203,9 +203,17 @@ def make_sac_c(cfg: sac.NetConfig, spec: Spec) -> Agent:
 
 
 def sorl_lambda(params: st.TheoryParams, hp):
-    """λ for the target Δ (Eq. 4.9): NaN (target unreachable) -> lam_min, then clip (module doc)."""
+    """λ for the target Δ (Eq. 4.9), made safe where the solve has no finite answer.
+
+    NaN (the target is above sup Δ) -> ``lam_min``, the λ of largest margin.
+    +inf (Δ never decreases in λ: S(1) >= 0, which happens only when
+    Assumption 2 nearly fails, e.g. r_min still at its floor) -> 1/γ_c, the
+    largest λ for which Eq. 4.15 is still a guarantee (sorl_theory note 4).
+    Then clipped to [``lam_min``, ``lam_max``].
+    """
     lam = st.lambda_for_delta(params, hp["delta"])
     lam = jnp.where(jnp.isnan(lam), hp["lam_min"], lam)
+    lam = jnp.where(jnp.isinf(lam), 1.0 / hp["gamma_c"], lam)
     return jnp.clip(lam, hp["lam_min"], hp["lam_max"])
 
 

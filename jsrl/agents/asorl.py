@@ -1,0 +1,287 @@
+"""Adaptive SORL (thesis §4.2.5-4.2.6, Algorithm 3): λ meta-learned under Δ(λ) > 0.
+
+Networks (GELU everywhere by default, §4.3.2): the actor π_θ; twin reward
+critics Q_r; twin cost critics Q_c; the twin *safety-augmented* critic
+Q̂(s, a; e_λ) whose extra input is the embedding e_λ = W_λ λ (Eq. 4.20,
+|e_λ| = 16, Table 4.2), W_λ a learnable vector trained with Q̂'s loss
+("a learnable embedding vector", §4.2.5; ``learn_embedding=False`` freezes it
+at its random init).
+
+One update, in the order of Algorithm 3 (lines 8-21):
+
+1. r_min, r_max and C as in :mod:`jsrl.agents.sorl` (line 8);
+2. Q_c on D ∪ D_safe (line 13); on a batch B ⊂ D (lines 14-15): Q_r on the
+   reward of Eq. 4.1 (r, and -C on violations: line 10 overwrites r), and Q̂ on
+   Eq. 4.21 with the *current* λ,
+     Q̂(s, a; e_λ) <- max(r, 0) - λ Q_c(s, a) |r| + γ [min_i Q̂̄_i(s', a'; ē_λ) - α log π(a'|s')],
+   -C (plus the absorbing tail, see sorl's module doc) on violating steps;
+   Q_c(s, a) is the just-updated cost critic (max of twins, clipped to [0, 1]);
+   both critics use SAC's soft target;
+3. inner step (line 16, Eq. 4.19) — :func:`inner_step`, pure in λ:
+   θ' = one differentiable RMSProp (or SGD) step descending
+   E_B[α log π_θ(a|s) - min_i Q̂_i(s, a; W_λ λ)], a ~ π_θ reparameterised;
+4. meta step (lines 17-18, Eq. 4.24) on a resampled batch:
+   g = ∂J_λ(π_θ'(λ))/∂ log λ by ``jax.grad`` through step 3, with
+   J_λ = E_{s∈B'}[min_i Q_r,i(s, a)], a ~ π_θ'(s). g is clipped to norm
+   ``lam_grad_clip`` (5e-4, Table 4.2) and log λ takes one Adam *ascent* step
+   with lr ``lam_lr`` (5e-5). Adam, because with plain SGD the step would be at
+   most 5e-5·5e-4 = 2.5e-8 in log λ per update and λ could not move in a
+   1e6-step run, while Fig. 4.5 shows it moving; Adam's step is ~lr whatever
+   the clipped gradient's size. The critic step 2 is *not* differentiated
+   (Eq. 4.18 differentiates θ' only): λ reaches J_λ only through e_λ;
+5. acceptance (lines 19-21, Eq. 4.23): λ' and θ' (with their optimiser
+   states) are kept only if Δ(λ') > ``delta`` (0: the thesis); otherwise λ, θ
+   and both optimiser states stay as they were. Δ is :func:`sorl_theory.certified_delta`
+   (``certified`` = 1, default), a guarantee for every λ, or Eq. 4.15 as
+   written (``certified`` = 0); they agree while λγ_c <= 1.
+
+Why GELU (§4.3.2): dθ'/dλ = -β ∂²L/∂θ∂λ, and λ enters L only through e_λ in
+Q̂(s, a_θ(s); e_λ), so ∂²L/∂θ∂λ = -E[(∂²Q̂/∂a∂e · W_λ) ∂a_θ/∂θ]. A ReLU critic
+is piecewise *linear in its input* (a, e_λ), so ∂²Q̂/∂a∂e = 0 almost everywhere
+and the meta-gradient is exactly zero, whatever the actor's activation; with
+GELU it is not. (Had step 2 been differentiated, λ would enter Q̂'s target
+linearly and a ReLU critic would give a non-zero meta-gradient.)
+
+Projection (not in the thesis): the reward range grows during training, which
+moves Δ(·). If the current λ has lost its margin, Δ(λ) <= ``delta``, every
+nearby proposal would be rejected and the actor would stop learning; λ is then
+first set to 0.99·min(λ_Δ, 1/γ_c), λ_Δ the root of Δ(λ) = ``delta``, where
+Δ > ``delta`` again (``lam_min`` if no λ reaches it).
+
+The meta-objective variants of §4.3.5 are static (one registry name each):
+states from D (default, Eq. 4.24) or D_0, action sampled (default) or the
+deterministic mean.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jsrl.agents import optim, sac
+from jsrl.agents import sorl
+from jsrl.agents import sorl_theory as st
+from jsrl.agents.base import Agent, Routing, Spec
+from jsrl.train.replay import Buffers, ring_sample, union_sample
+
+tmap = jax.tree_util.tree_map
+EMBED_SIZE = 16  # |e_λ| (Table 4.2)
+
+ASORL_HPARAMS = {
+    **sac.SAC_HPARAMS,
+    **sorl.PENALTY_HPARAMS,
+    "gamma_c": 0.6,  # safety-critic discount γ_c (Table 4.2; 0.5 on cheetah_noflip via TASK_HPARAMS)
+    "cost_critic_lr": 1e-4,  # cost-critic learning rate (Table 4.2)
+    "lam0": 1.0,  # initial λ (§4.3.2)
+    "lam_lr": 5e-5,  # β_λ, Adam on log λ (Table 4.2)
+    "lam_grad_clip": 5e-4,  # norm clip of ∂J_λ/∂log λ (Table 4.2)
+    "delta": 0.0,  # accept λ' iff Δ(λ') > delta (Eq. 4.22-4.23: 0)
+    "certified": 1.0,  # 1: Δ = certified_delta (a guarantee for every λ); 0: Eq. 4.15 as written
+    "lam_min": 1e-3,  # λ after a projection that finds no feasible root (module doc)
+}
+
+# variant name -> (states from "main" (D) or "initial" (D_0), deterministic action?)
+VARIANTS = {"d_stoch": ("main", False), "d_det": ("main", True),
+            "d0_stoch": ("initial", False), "d0_det": ("initial", True)}
+INNER_OPTIMIZERS = ("rmsprop", "sgd")
+
+
+def aug_q(nets: sac.Nets, aug, obs, action, lam):
+    """Q̂(s, a; e_λ) of both heads, e_λ = W_λ λ (Eq. 4.20); ``aug = {"critic", "w_lam"}``."""
+    e = jnp.broadcast_to(aug["w_lam"] * lam, obs.shape[:-1] + (EMBED_SIZE,))
+    return nets.critic.apply(aug["critic"], obs, action, e)
+
+
+def init_aug(nets: sac.Nets, key, spec: Spec):
+    k_net, k_w = jax.random.split(key)
+    obs, act = jnp.zeros((1, spec.observation_size)), jnp.zeros((1, spec.action_size))
+    e = jnp.zeros((1, EMBED_SIZE))
+    return {"critic": nets.critic.init(k_net, obs, act, e),
+            "w_lam": jax.random.normal(k_w, (EMBED_SIZE,)) / jnp.sqrt(EMBED_SIZE)}
+
+
+def aug_critic_loss(nets, aug, aug_target, batch, next_a, next_logp, lam, qc, C, alpha, hp):
+    """Squared error of both Q̂ heads against Eq. 4.21's soft target; aux = r̂."""
+    r_hat = st.shaped_reward(batch["reward"], qc, batch["cost"], lam, C)
+    q_next = jnp.min(aug_q(nets, aug_target, batch["next_obs"], next_a, lam), 0)
+    target = (r_hat + sorl.penalty_tail(batch, C, hp)
+              + hp["gamma"] * (1.0 - batch["terminated"]) * (q_next - alpha * next_logp))
+    q = aug_q(nets, aug, batch["obs"], batch["action"], lam)
+    return 0.5 * jnp.mean(jnp.sum((q - jax.lax.stop_gradient(target)) ** 2, 0)), r_hat
+
+
+class MetaInputs(NamedTuple):
+    """Everything J_λ(π_θ'(λ)) needs besides λ."""
+
+    actor: Any  # θ
+    actor_opt: Any  # inner optimiser state
+    aug: Any  # Q̂ params (after this update's critic step) incl. W_λ
+    reward_critic: Any  # Q_r params
+    alpha: jax.Array  # temperature of the inner loss
+    obs: jax.Array  # states of B (inner step)
+    key: jax.Array  # reparameterisation noise of the inner step
+    meta_obs: jax.Array  # states of B' (or D_0): J_λ
+    meta_key: jax.Array  # noise of a ~ π_θ' in J_λ (stochastic variants)
+    hp: dict
+
+
+def inner_loss(nets, actor, aug, lam, alpha, obs, key):
+    """E_B[α log π_θ(a|s) - min_i Q̂_i(s, a; W_λ λ)] (Eq. 4.19 with SAC's entropy term); aux = log π."""
+    a, logp = sac.policy_sample(nets, actor, obs, key)
+    q = jnp.min(aug_q(nets, aug, obs, a, lam), 0)
+    return jnp.mean(alpha * logp - q), logp
+
+
+def inner_step(nets, actor, actor_opt, lam, aug, alpha, obs, key, hp, inner: str = "rmsprop"):
+    """θ' (Algorithm 3 line 16); returns ``(actor', actor_opt', aux)``; pure in ``lam``."""
+    (value, logp), grads = jax.value_and_grad(inner_loss, argnums=1, has_aux=True)(
+        nets, actor, aug, lam, alpha, obs, key)
+    actor_new, opt_new = optim.OPTIMIZERS[inner][1](actor, grads, actor_opt, hp["actor_lr"])
+    return actor_new, opt_new, {"actor_loss": value, "logp": logp}
+
+
+def meta_objective(nets, actor_new, reward_critic, meta_obs, meta_key, deterministic: bool = False):
+    """J_λ = E[min_i Q_r,i(s, a)], a ~ π_θ'(s) or its mean (Eq. 4.24 and §4.3.5)."""
+    if deterministic:
+        a = sac.policy_mode(nets, actor_new, meta_obs)
+    else:
+        a, _ = sac.policy_sample(nets, actor_new, meta_obs, meta_key)
+    return jnp.mean(jnp.min(nets.critic.apply(reward_critic, meta_obs, a), 0))
+
+
+def lambda_objective(lam, inp: MetaInputs, nets, inner: str = "rmsprop", deterministic: bool = False):
+    """J_λ(π_θ'(λ)) as a pure function of λ through the inner step; aux = inner_step's output."""
+    out = inner_step(nets, inp.actor, inp.actor_opt, lam, inp.aug, inp.alpha, inp.obs, inp.key, inp.hp, inner)
+    return meta_objective(nets, out[0], inp.reward_critic, inp.meta_obs, inp.meta_key, deterministic), out
+
+
+def margin(params, lam, hp):
+    """The Δ of the acceptance test: certified (default) or Eq. 4.15 (``certified`` = 0)."""
+    d, d_cert = sorl.margins(params, lam)
+    return jnp.where(hp["certified"] > 0.5, d_cert, d)
+
+
+def meta_step(log_lam, lam_opt, grad, hp):
+    """Clip ∂J/∂log λ to ±lam_grad_clip, one Adam ascent step: the *proposed* (log λ', opt')."""
+    g = jnp.clip(grad, -hp["lam_grad_clip"], hp["lam_grad_clip"])
+    return optim.adam_step(log_lam, -g, lam_opt, hp["lam_lr"])
+
+
+def feasible_lambda(params, hp):
+    """0.99·min(root of Δ(λ) = delta, 1/γ_c), or lam_min if there is no root (module doc)."""
+    root = st.lambda_for_delta(params, hp["delta"])
+    lam = 0.99 * jnp.minimum(root, 1.0 / hp["gamma_c"])
+    return jnp.where(jnp.isnan(root), hp["lam_min"], lam)
+
+
+def make_asorl(cfg: sac.NetConfig, spec: Spec, variant: str = "d_stoch", inner: str = "rmsprop",
+               learn_embedding: bool = True, activation: str = "gelu", name: str = "asorl") -> Agent:
+    """ASORL (Algorithm 3); ``variant`` (§4.3.5), ``inner``, ``learn_embedding`` are static.
+
+    Every network uses ``activation`` (GELU, §4.3.2), whatever ``cfg.activation`` says:
+    with a ReLU critic the λ meta-gradient is exactly zero (module doc).
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
+    if inner not in INNER_OPTIMIZERS:
+        raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
+    source, deterministic = VARIANTS[variant]
+    cfg = dataclasses.replace(cfg, activation=activation)
+    nets = sac.make_nets(cfg, spec)
+    target_entropy = -float(spec.action_size)
+
+    def init(key, spec_, hp):
+        k_sac, k_aug = jax.random.split(key)
+        state = sac.init_common(nets, k_sac, spec_, hp, with_cost_critic=True)
+        state = state.replace(actor_opt=optim.OPTIMIZERS[inner][0](state.actor))
+        aug = init_aug(nets, k_aug, spec_)
+        log_lam = jnp.log(state.hp["lam0"])
+        rng = sorl.init_range()
+        extra = {**rng, "log_lam": log_lam, "lam_opt": optim.adam_init(log_lam),
+                 "aug": aug, "aug_target": aug, "aug_opt": optim.adam_init(aug)}
+        return state.replace(extra={**extra, **_margins(rng, log_lam, state.hp)})
+
+    def update(state: sac.SACState, buffers: Buffers, key):
+        k_batch, k_cost, k_critic, k_aug, k_inner, k_meta, k_noise = jax.random.split(key, 7)
+        hp, ex = state.hp, state.extra
+        rng = sorl.fold_reward_range(ex, buffers.main)
+        C = sorl.terminal_cost(rng["r_min"], rng["r_max"], hp)
+        params = sorl.theory_params(rng["r_min"], rng["r_max"], C, hp)
+        projected = margin(params, jnp.exp(ex["log_lam"]), hp) <= hp["delta"]
+        log_lam = jnp.where(projected, jnp.log(feasible_lambda(params, hp)), ex["log_lam"])
+        lam = jnp.exp(log_lam)
+
+        # Lines 13-15: Q_c on D ∪ D_safe, Q_r (Eq. 4.1 reward) and Q̂ (Eq. 4.21) on B ⊂ D.
+        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
+        cost_batch = union_sample(buffers.main, buffers.safety, k_cost, cfg.batch_size)
+        _, r_target = sorl.penalised_reward(batch, C, hp)
+        state, metrics = sac.train_critics(nets, state, batch, cost_batch, k_critic, reward=r_target)
+        alpha = jnp.exp(state.log_alpha)
+        next_a, next_logp = sac.policy_sample(nets, state.actor, batch["next_obs"], k_aug)
+        qc = sorl.cost_estimate(nets, state.cost_critic, batch["obs"], batch["action"])
+        w_grad = (lambda a: a) if learn_embedding else jax.lax.stop_gradient
+        aug, aug_opt, aug_loss, r_hat = sac.adam_apply(
+            lambda p: aug_critic_loss(nets, {"critic": p["critic"], "w_lam": w_grad(p["w_lam"])},
+                                      ex["aug_target"], batch, next_a, next_logp, lam, qc, C, alpha, hp),
+            ex["aug"], ex["aug_opt"], hp["critic_lr"])
+
+        # Lines 16-18: θ'(λ), then ∂J_λ/∂log λ on B' (or D_0) through it.
+        ring = buffers.main if source == "main" else buffers.initial
+        meta_obs = ring_sample(ring, k_meta, cfg.batch_size)
+        meta_obs = meta_obs["obs"] if source == "main" else meta_obs
+        inp = MetaInputs(state.actor, state.actor_opt, aug, state.critic, alpha, batch["obs"], k_inner,
+                         meta_obs, k_noise, hp)
+        (j_lam, (actor_new, opt_new, aux)), g = jax.value_and_grad(
+            lambda ll: lambda_objective(jnp.exp(ll), inp, nets, inner, deterministic), has_aux=True)(log_lam)
+        log_lam_new, lam_opt_new = meta_step(log_lam, ex["lam_opt"], g, hp)
+
+        # Lines 19-21 (Eq. 4.23): keep λ', θ' only if Δ(λ') > delta.
+        delta_new = margin(params, jnp.exp(log_lam_new), hp)
+        accept = delta_new > hp["delta"]
+        pick = lambda new, old: tmap(lambda a, b: jnp.where(accept, a, b), new, old)
+        state = state.replace(actor=pick(actor_new, state.actor), actor_opt=pick(opt_new, state.actor_opt))
+        log_lam_out = jnp.where(accept, log_lam_new, log_lam)
+        state, m_alpha = sac.train_temperature(state, aux["logp"], target_entropy)
+
+        extra = {**ex, **rng, "log_lam": log_lam_out, "lam_opt": pick(lam_opt_new, ex["lam_opt"]),
+                 "aug": aug, "aug_opt": aug_opt,
+                 "aug_target": optim.polyak(ex["aug_target"], aug, hp["tau"])}
+        state = sac.update_targets(state.replace(extra={**extra, **_margins(rng, log_lam_out, hp)}))
+        metrics.update(m_alpha, aug_critic_loss=aug_loss, actor_loss=aux["actor_loss"],
+                       entropy=-jnp.mean(aux["logp"]), shaped_reward=jnp.mean(r_hat), cost_estimate=jnp.mean(qc),
+                       j_lambda=j_lam, lam_grad=g, lam_proposed=jnp.exp(log_lam_new), delta_proposed=delta_new,
+                       lam_accepted=accept.astype(jnp.float32), lam_projected=projected.astype(jnp.float32))
+        return state, metrics
+
+    def scalars(state):
+        ex = state.extra
+        return {**sac.common_scalars(state), **sorl.range_scalars(ex), "lam": jnp.exp(ex["log_lam"]),
+                "delta": ex["delta"], "delta_thesis": ex["delta_thesis"], "delta_certified": ex["delta_certified"]}
+
+    return Agent(name, init, sac.make_act(nets), update, Routing(main_keeps_violations=True),
+                 dict(ASORL_HPARAMS), scalars)
+
+
+def _margins(rng, log_lam, hp) -> dict:
+    """C and the margins of λ = exp(log_lam) for the reward range ``rng`` (logged every chunk)."""
+    C = sorl.terminal_cost(rng["r_min"], rng["r_max"], hp)
+    params = sorl.theory_params(rng["r_min"], rng["r_max"], C, hp)
+    lam = jnp.exp(log_lam)
+    d, d_cert = sorl.margins(params, lam)
+    return {"C": C, "delta": margin(params, lam, hp), "delta_thesis": d, "delta_certified": d_cert}
+
+
+def _variant(variant: str):
+    def factory(cfg: sac.NetConfig, spec: Spec) -> Agent:
+        return make_asorl(cfg, spec, variant=variant, name=f"asorl_{variant}")
+
+    factory.__doc__ = f"ASORL with the {variant} meta-objective of §4.3.5."
+    return factory
+
+
+make_asorl_d_det = _variant("d_det")
+make_asorl_d0_stoch = _variant("d0_stoch")
+make_asorl_d0_det = _variant("d0_det")
