@@ -212,6 +212,34 @@ def init_meta(nets, key, spec: Spec, hp: dict, inner: str, epsilon_key: str = "e
                          epsilon=state.hp[epsilon_key])
 
 
+def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_size: int,
+           inner: str = "rmsprop", objective: str = "linear"):
+    """One Meta SAC-Lag update (Algorithm 1 lines 12-20); pure, jit/vmap-able.
+
+    ``nets``, ``batch_size``, ``inner`` and ``objective`` are static.
+    """
+    k_batch, k_cost, k_critic, k_meta = jax.random.split(key, 4)
+    batch = ring_sample(buffers.main, k_batch, batch_size)  # B ⊂ D (line 13)
+    cost_batch = union_sample(buffers.main, buffers.safety, k_cost, batch_size)  # D ∪ D_c (line 12)
+    state, metrics = sac.train_critics(nets, state, batch, cost_batch, k_critic)
+    inp = meta_inputs(state, batch["obs"], buffers, k_meta, batch_size)
+    hp = state.hp
+    alpha = jnp.exp(state.log_alpha)
+
+    (j_eps, (actor, actor_opt, nu, aux)), g_eps = jax.value_and_grad(epsilon_objective, has_aux=True)(
+        state.epsilon, alpha, inp, nets, inner, objective)
+    epsilon = state.epsilon + hp["epsilon_lr"] * g_eps
+    (j_alpha, _), g_alpha = jax.value_and_grad(alpha_objective, has_aux=True)(
+        alpha, state.epsilon, epsilon, inp, nets, inner)
+    alpha_new = clip_alpha(alpha + hp["alpha_lr"] * g_alpha, hp)
+
+    state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu, epsilon=epsilon,
+                          log_alpha=jnp.log(alpha_new))
+    metrics.update(actor_loss=aux["actor_loss"], entropy=-aux["logp"], qc_policy=aux["qc_policy"],
+                   j_epsilon=j_eps, j_alpha=j_alpha, epsilon_grad=g_eps, alpha_grad=g_alpha)
+    return sac.update_targets(state), metrics
+
+
 def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
                       objective: str = "linear", name: str = "meta_sac_lag") -> Agent:
     """Meta SAC-Lag; ``inner`` and ``objective`` are static (one registry name each)."""
@@ -222,29 +250,10 @@ def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
     def init(key, spec_, hp):
         return init_meta(nets, key, spec_, hp, inner)
 
-    def update(state: sac.SACState, buffers: Buffers, key):
-        k_batch, k_cost, k_critic, k_meta = jax.random.split(key, 4)
-        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)  # B ⊂ D
-        cost_batch = union_sample(buffers.main, buffers.safety, k_cost, cfg.batch_size)  # D ∪ D_c
-        state, metrics = sac.train_critics(nets, state, batch, cost_batch, k_critic)
-        inp = meta_inputs(state, batch["obs"], buffers, k_meta, cfg.batch_size)
-        hp = state.hp
-        alpha = jnp.exp(state.log_alpha)
+    def agent_update(state: sac.SACState, buffers: Buffers, key):
+        return update(state, buffers, key, nets, cfg.batch_size, inner, objective)
 
-        (j_eps, (actor, actor_opt, nu, aux)), g_eps = jax.value_and_grad(epsilon_objective, has_aux=True)(
-            state.epsilon, alpha, inp, nets, inner, objective)
-        epsilon = state.epsilon + hp["epsilon_lr"] * g_eps
-        (j_alpha, _), g_alpha = jax.value_and_grad(alpha_objective, has_aux=True)(
-            alpha, state.epsilon, epsilon, inp, nets, inner)
-        alpha_new = clip_alpha(alpha + hp["alpha_lr"] * g_alpha, hp)
-
-        state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu, epsilon=epsilon,
-                              log_alpha=jnp.log(alpha_new))
-        metrics.update(actor_loss=aux["actor_loss"], entropy=-aux["logp"], qc_policy=aux["qc_policy"],
-                       j_epsilon=j_eps, j_alpha=j_alpha, epsilon_grad=g_eps, alpha_grad=g_alpha)
-        return sac.update_targets(state), metrics
-
-    return Agent(name, init, sac.make_act(nets), update, Routing(main_keeps_violations=False),
+    return Agent(name, init, sac.make_act(nets), agent_update, Routing(main_keeps_violations=False),
                  dict(META_HPARAMS), sac.common_scalars)
 
 
