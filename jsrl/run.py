@@ -60,6 +60,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run directory (default runs/<env>/<algo>/<timestamp>)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
+    p.add_argument("--devices", type=_positive_int, help="spread runs over the first N visible devices (default: all)")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first (multi-host; reads the cluster from the environment)")
     p.add_argument("--sweep", metavar="KEY=V1,V2,...", help="vmap over values of one hyperparameter")
     return p
 
@@ -67,11 +70,15 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     try:
+        if args.distributed:
+            import jax
+
+            jax.distributed.initialize()
         from jsrl.train import runner
 
         if args.resume:
             cfg = runner.load_run_config(args.resume)
-            return runner.run(cfg, run_dir=args.resume, resume=True)
+            return runner.run(cfg, run_dir=args.resume, resume=True, devices=args.devices)
         if not args.algo or not args.env:
             raise ConfigError("--algo and --env are required (or --resume DIR)")
         from jsrl.envs import ENV_NAMES
@@ -80,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             args.algo, args.env, args.seeds, args.set, args.sweep, env_names=ENV_NAMES,
             total_steps=args.steps, num_envs=args.num_envs, backend=args.backend,
         )
-        return runner.run(cfg, run_dir=args.out)
+        return runner.run(cfg, run_dir=args.out, devices=args.devices)
     except ConfigError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2

@@ -26,6 +26,7 @@ import numpy as np
 from jsrl.agents.base import Spec
 from jsrl.config import ALGOS, ConfigError, RunConfig, dump
 from jsrl.train import checkpoint as ckpt
+from jsrl.train import sharding
 from jsrl.train.logging import MetricsWriter, Progress
 from jsrl.train.loop import make_train
 
@@ -111,8 +112,14 @@ def summarize(cfg: RunConfig, runs: list[dict], last_train: dict, last_eval: dic
     return {"algo": cfg.algo, "env": cfg.env, "sweep_key": key, "runs": per_run, "aggregate": aggregate}
 
 
-def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream=None) -> int:
+def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream=None,
+        devices: int | None = None) -> int:
+    """Train every run of ``cfg``; ``devices`` limits how many devices the runs are spread over."""
     stream = stream or sys.stderr
+    try:
+        placement = sharding.RunSharding(sharding.select_devices(devices))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     run_dir = run_dir or default_run_dir(cfg)
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
@@ -123,6 +130,10 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     runs = run_table(cfg)
     hp = batched_hparams(cfg, runs)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+    n_runs = len(runs)
+    n_padded = sharding.padded_count(n_runs, placement.size)
+    keys_dev = placement.put(sharding.pad(keys, n_padded))
+    hp_dev = placement.put(sharding.pad(hp, n_padded))
 
     init_all = jax.jit(jax.vmap(trainer.init))
     chunk_all = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
@@ -134,17 +145,17 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     start_chunk = 0
     t_compile = time.time()
     if resume:
-        template = jax.eval_shape(init_all, keys, hp)
+        template = jax.eval_shape(init_all, keys, hp)  # unpadded: checkpoints hold real runs only
         state, meta, step = ckpt.restore(ckpt_dir, template)
-        state = jax.tree_util.tree_map(jnp.asarray, state)
+        state = placement.put(sharding.pad(state, n_padded))
         start_chunk = int(meta["chunk"])
         writer.truncate_after(start_chunk * loop.chunk_steps)
         print(f"resumed from checkpoint at {step:,} env steps", file=stream)
     else:
-        state = init_all(keys, hp)
+        state = init_all(keys_dev, hp_dev)
     checkpointer = ckpt.Checkpointer(ckpt_dir)
     total = loop.num_chunks * loop.chunk_steps
-    label = f"{cfg.env}/{cfg.algo} x{len(runs)}"
+    label = f"{cfg.env}/{cfg.algo} x{n_runs}" + (f" on {placement.size} devices" if placement.size > 1 else "")
     progress = Progress(label, total, start_chunk * loop.chunk_steps, stream)
     last_train, last_eval = None, None
     compile_s = None
@@ -154,7 +165,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
         for c in range(start_chunk, loop.num_chunks):
             t_chunk = time.time()
             new_state, metrics = chunk_all(state, c * loop.chunk_iters)
-            metrics = jax.device_get(metrics)
+            metrics = sharding.unpad(jax.device_get(metrics), n_runs)
             if compile_s is None:
                 compile_s = time.time() - t_compile
             bad = _nonfinite_losses(metrics)
@@ -173,8 +184,8 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
             final = c + 1 == loop.num_chunks
             eval_metrics = None
             if final or _crossed(prev, steps, cfg.options.eval_every):
-                eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, c))(keys)
-                eval_metrics = jax.device_get(eval_all(state, eval_keys))
+                eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, c))(keys_dev)
+                eval_metrics = sharding.unpad(jax.device_get(eval_all(state, eval_keys)), n_runs)
                 last_eval = eval_metrics
             sps = loop.chunk_steps / (time.time() - t_chunk)
             extra = {"chunk_steps_per_s": sps}
@@ -182,11 +193,11 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
             progress.update(steps, metrics, eval_metrics)
             last_train = metrics
             if final or _crossed(prev, steps, cfg.options.checkpoint_every):
-                checkpointer.save(steps, state, {"chunk": c + 1, "env_steps": steps})
+                checkpointer.save(steps, sharding.unpad(state, n_runs), {"chunk": c + 1, "env_steps": steps})
     except KeyboardInterrupt:
         done = c * loop.chunk_steps
         if c > start_chunk or resume:
-            checkpointer.save(done, state, {"chunk": c, "env_steps": done})
+            checkpointer.save(done, sharding.unpad(state, n_runs), {"chunk": c, "env_steps": done})
         stream.write(f"\ninterrupted: checkpoint at {done:,} env steps in {ckpt_dir}; continue with --resume {run_dir}\n")
         status = EXIT_INTERRUPTED
     finally:

@@ -1,0 +1,71 @@
+"""Spread the run axis (seeds × sweep values) over devices with ``jax.sharding``.
+
+Every leaf of the batched train state has the run axis first, and runs never
+talk to each other, so placing the state with ``NamedSharding(mesh, P("runs"))``
+on a 1-D mesh is all it takes: ``jit`` partitions the vmapped chunk along that
+axis (GSPMD) with no communication and no change to any algorithm.
+
+The run count is padded up to a multiple of the device count by repeating run
+0; padding rows are computed but never logged, summarised or checkpointed
+(:func:`unpad`), so a checkpoint written on N devices restores on M.
+Several hosts: call ``jax.distributed.initialize()`` before anything else
+(``--distributed``); ``jax.devices()`` then lists every host's devices and the
+same mesh spans them.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+AXIS = "runs"
+
+
+def select_devices(requested: int | None) -> list:
+    devices = jax.devices()
+    if requested is None:
+        return devices
+    if requested < 1 or requested > len(devices):
+        raise ValueError(f"--devices {requested}: {len(devices)} device(s) visible ({devices[0].platform})")
+    return devices[:requested]
+
+
+def padded_count(runs: int, n_devices: int) -> int:
+    return -(-runs // n_devices) * n_devices
+
+
+def pad(tree, total: int):
+    """Grow the leading (run) axis to ``total`` by repeating row 0."""
+
+    def grow(x):
+        x = np.asarray(x) if not isinstance(x, jax.Array) else x
+        extra = total - x.shape[0]
+        if extra <= 0:
+            return x
+        return jnp.concatenate([x, jnp.repeat(x[:1], extra, axis=0)], axis=0)
+
+    return jax.tree_util.tree_map(grow, tree)
+
+
+def unpad(tree, runs: int):
+    """Keep the first ``runs`` rows of every leaf (drops padding)."""
+    return jax.tree_util.tree_map(lambda x: x[:runs], tree)
+
+
+class RunSharding:
+    """Places run-batched pytrees on a 1-D device mesh."""
+
+    def __init__(self, devices: list):
+        self.devices = devices
+        self.mesh = Mesh(np.asarray(devices), (AXIS,))
+        self.batched = NamedSharding(self.mesh, PartitionSpec(AXIS))
+        self.replicated = NamedSharding(self.mesh, PartitionSpec())
+
+    @property
+    def size(self) -> int:
+        return len(self.devices)
+
+    def put(self, tree):
+        return jax.device_put(tree, self.batched)

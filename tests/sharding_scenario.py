@@ -1,0 +1,61 @@
+"""Child process of test_sharding.py (needs 4 forced CPU devices). Prints one JSON report line."""
+
+import json
+import os
+import shutil
+import sys
+
+import jax
+import numpy as np
+
+from jsrl.run import main
+
+out = sys.argv[1]
+ARGS = ["--algo", "sac_lag", "--env", "point_hazard", "--seeds", "3", "--steps", "800",
+        "--set", "chunk_steps=200", "--set", "warmup_steps=200", "--set", "hidden=16,16",
+        "--set", "batch_size=16", "--set", "episode_length=40", "--set", "checkpoint_every=400",
+        "--set", "eval_every=400", "--set", "eval_episodes=2", "--set", "initial_fill=4",
+        "--set", "safety_buffer_size=400", "--set", "initial_buffer_size=400"]
+KEYS = ("episode_return", "violation_rate", "critic_loss", "actor_loss", "nu", "alpha", "eval_return")
+
+
+def rows(run_dir):
+    return [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
+
+
+def values(run_dir):
+    return np.array([[r.get(k) if r.get(k) is not None else np.nan for k in KEYS] for r in rows(run_dir)], float)
+
+
+def max_diff(a, b):
+    """Largest relative difference; NaN (no episode ended / no update) must match NaN."""
+    assert a.shape == b.shape, (a.shape, b.shape)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    a, b = np.nan_to_num(a), np.nan_to_num(b)
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3)))
+
+
+one, four, resumed = (os.path.join(out, n) for n in ("one", "four", "resumed"))
+assert main(ARGS + ["--devices", "1", "--out", one]) == 0
+assert main(ARGS + ["--out", four]) == 0  # default: all 4 visible devices
+
+# Resume on 2 devices from the 4-device run's checkpoint at 400 steps.
+shutil.copytree(four, resumed)
+shutil.rmtree(os.path.join(resumed, "checkpoints", "800"))
+os.remove(os.path.join(resumed, "summary.json"))
+assert main(["--resume", resumed, "--devices", "2"]) == 0
+
+# How the 4-device state is laid out: rebuild the placement the runner uses.
+from jsrl.train import sharding
+
+placement = sharding.RunSharding(sharding.select_devices(None))
+x = placement.put(sharding.pad(np.zeros((3, 5)), 4))
+report = {
+    "devices": len(jax.devices()),
+    "state_shards": len(x.addressable_shards),
+    "logged_runs": sorted({r["run"] for r in rows(four)}),
+    "summary_runs": len(json.load(open(os.path.join(four, "summary.json")))["runs"]),
+    "one_vs_four_max_abs_diff": max_diff(values(one), values(four)),
+    "resumed_on_2_max_abs_diff": max_diff(values(one), values(resumed)),
+}
+print(json.dumps(report))
