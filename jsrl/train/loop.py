@@ -42,10 +42,11 @@ class LoopConfig:
     initial_fill: int = 64  # random resets put in D_0 before training (Alg. 1 line 2)
     chunk_steps: int = 10_000  # env steps per compiled chunk (IO happens between chunks)
     eval_episodes: int = 5  # deterministic-policy episodes per evaluation
+    unroll: int = 1  # iterations unrolled per scan step (fewer loop trips on GPU; same results)
 
     def validate(self) -> None:
         for name in ("total_steps", "num_envs", "updates_per_iter", "chunk_steps", "buffer_size",
-                     "safety_buffer_size", "initial_buffer_size", "initial_fill", "eval_episodes"):
+                     "safety_buffer_size", "initial_buffer_size", "initial_fill", "eval_episodes", "unroll"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.warmup_steps < 0:
@@ -224,7 +225,7 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
         sums["updates"] = zero
         sums["update_metrics"] = tmap(lambda x: jnp.zeros(x.shape, x.dtype), m_shape)
-        (ts, sums), _ = jax.lax.scan(iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters))
+        (ts, sums), _ = jax.lax.scan(iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll)
         episodes = sums["episodes"]
         safe_div = lambda a, b: jnp.where(b > 0, a / jnp.maximum(b, 1), jnp.nan)
         metrics = {
