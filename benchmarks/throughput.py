@@ -29,7 +29,7 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', '')}"
 
 
-def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps):
+def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
     from jsrl.agents.base import Spec
     from jsrl.config import ALGOS, build_config
     from jsrl.train.runner import batched_hparams, build_env, run_table
@@ -38,7 +38,7 @@ def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, up
     cfg = build_config(
         algo, env_name, seeds,
         [f"hidden={','.join(map(str, hidden))}", f"batch_size={batch}", f"updates_per_iter={updates}",
-         f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}"],
+         f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}", *sets],
         total_steps=steps, num_envs=num_envs, backend=backend,
     )
     env = build_env(env_name, backend, cfg.options.episode_length)
@@ -119,6 +119,7 @@ def main(argv=None):
     p.add_argument("--hidden", default="256,256,256")
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--brax-sac", action="store_true", help="also time Brax's SAC at the same settings")
+    p.add_argument("--set", action="append", default=[], help="extra jsrl setting key=value (e.g. unroll=4)")
     p.add_argument("--out", help="write results as JSON here")
     a = p.parse_args(argv)
     hidden = tuple(int(h) for h in a.hidden.split(","))
@@ -128,7 +129,8 @@ def main(argv=None):
         for algo in a.algo.split(","):
             for seeds in (int(s) for s in a.seeds.split(",")):
                 r = time_jsrl(algo, a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
-                              min(a.chunk_steps, a.steps))
+                              min(a.chunk_steps, a.steps), a.set)
+                r["sets"] = a.set
                 results["results"].append(r)
                 print(json.dumps(r), flush=True)
         if a.brax_sac:
