@@ -9,6 +9,7 @@ export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache JAX_PERSISTENT_CACHE_MIN_COMPILE_
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee $OUT/gpu.txt
 timeout "$bench_s" python benchmarks/throughput.py --algo sac_lag --seeds 1,8 --backend mjx,positional \
   --steps 5000 --chunk-steps 2500 --out $OUT/bench.json 2>&1 | grep -v -i warn
+timeout 90 python benchmarks/throughput.py --algo sac_lag --seeds 8 --backend mjx --steps 5000 --chunk-steps 2500 --set unroll=4 --out $OUT/bench_unroll.json 2>&1 | grep -v -i warn
 run=/tmp/run
 (while sleep 15; do cp $run/metrics.csv $run/config.json $OUT/ 2>/dev/null; done) &
 copier=$!
