@@ -33,7 +33,12 @@ One update, in the order of Algorithm 3 (lines 8-21):
    states) are kept only if Δ(λ') > ``delta`` (0: the thesis); otherwise λ, θ
    and both optimiser states stay as they were. Δ is :func:`sorl_theory.certified_delta`
    (``certified`` = 1, default), a guarantee for every λ, or Eq. 4.15 as
-   written (``certified`` = 0); they agree while λγ_c <= 1.
+   written (``certified`` = 0); they agree while λγ_c <= 1. The temperature α
+   takes its SAC step (on the inner step's log π) either way.
+
+The inner RMSProp starts from v = 0, where its step is ≈ lr·sign(g) and so
+nearly constant in λ: the meta-gradient is ~0 for the first few updates and
+grows as v accumulates.
 
 Why GELU (§4.3.2): dθ'/dλ = -β ∂²L/∂θ∂λ, and λ enters L only through e_λ in
 Q̂(s, a_θ(s); e_λ), so ∂²L/∂θ∂λ = -E[(∂²Q̂/∂a∂e · W_λ) ∂a_θ/∂θ]. A ReLU critic
