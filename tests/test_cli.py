@@ -127,3 +127,19 @@ def test_nonfinite_loss_stops_with_a_message_and_keeps_last_checkpoint(tmp_path,
     assert step == 400  # the two warm-up chunks; the bad state was never saved
     cfg = config.RunConfig.from_json(json.loads((run_dir / "config.json").read_text()))
     assert cfg.hparams["critic_lr"] == float("inf")
+    # The last good checkpoint loads: resuming restarts from it (and hits the same NaN).
+    code, err = _err(capsys, ["--resume", str(run_dir)])
+    assert code == 3 and any("resumed from checkpoint at 400 env steps" in line for line in err), err
+
+
+def test_sweep_runs_every_value_in_one_program(tmp_path, capsys):
+    """1 seed x 2 values = 2 runs: the same shapes as SMALL, so the compiled chunk is reused."""
+    argv = [a if a != "2" or i != SMALL.index("--seeds") + 1 else "1" for i, a in enumerate(SMALL)]
+    code, err = _err(capsys, argv + ["--sweep", "epsilon=0.05,0.5", "--out", str(tmp_path / "sw")])
+    assert code == 0, err
+    summary = json.loads((tmp_path / "sw" / "summary.json").read_text())
+    assert summary["sweep_key"] == "epsilon" and set(summary["aggregate"]) == {"0.05", "0.5"}
+    rows = [json.loads(line) for line in open(tmp_path / "sw" / "metrics.jsonl")]
+    first = {r["epsilon"]: r for r in rows if r["env_steps"] == 200}
+    assert set(first) == {0.05, 0.5}
+    assert all(r["seed"] == 0 for r in rows)  # common random numbers across values

@@ -24,7 +24,12 @@ def _scalar(x) -> float:
 
 
 class MetricsWriter:
-    """Appends rows to ``metrics.csv`` and ``metrics.jsonl`` and TensorBoard events."""
+    """Appends rows to ``metrics.csv`` and ``metrics.jsonl`` and TensorBoard events.
+
+    Rows are written after every chunk and the files closed again, so a crash
+    loses at most the chunk in flight (and :meth:`truncate_after` drops rows
+    past the checkpoint a resumed run restarts from).
+    """
 
     def __init__(self, run_dir: str, runs: list[dict], tensorboard: bool = True):
         self.run_dir = run_dir
@@ -81,7 +86,10 @@ class MetricsWriter:
         for i, run in enumerate(self.runs):
             row = {**run, "env_steps": int(env_steps)}
             row.update({k: _scalar(v) for k, v in extra.items()})
-            row.update({k: _scalar(v[i]) for k, v in sorted(metrics.items())})
+            # The run's identity (run, seed, sweep value) wins a name clash: a swept
+            # hyperparameter that is also a logged state scalar (epsilon, delta) is
+            # logged as "<name>_value" next to the sweep column.
+            row.update({(k if k not in run else f"{k}_value"): _scalar(v[i]) for k, v in sorted(metrics.items())})
             rows.append(row)
         new_fields = [k for k in rows[0] if k not in (self._fields or [])]
         if new_fields:
