@@ -252,8 +252,10 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             state, alive, ret, violated, length = carry
             action, _ = agent.act(ts.agent, state.obs, key, True)
             nxt = v_step_eval(state, action)
-            ret = ret + alive * nxt.reward
-            violated = jnp.maximum(violated, alive * nxt.info["cost"])
+            # where, not a product: a finished episode keeps being stepped and its
+            # physics may go non-finite, which must not leak into the sums.
+            ret = ret + jnp.where(alive > 0, nxt.reward, 0.0)
+            violated = jnp.maximum(violated, jnp.where(alive > 0, nxt.info["cost"], 0.0))
             length = length + alive
             alive = alive * (1.0 - nxt.done)
             return (nxt, alive, ret, violated, length), None
