@@ -3,6 +3,10 @@
 One column per metric (training return, violation rate, and the tuned
 hyperparameters present: α, ν, ε, λ), one line per run directory (or per sweep
 value), mean over seeds with a ±1 std band. Reads ``metrics.csv`` only.
+
+``--layout fig3_3 | fig4_2 | fig4_5`` draws a thesis figure instead (one
+column per task, one line per method): see :mod:`jsrl.analysis.layouts`.
+A directory without ``metrics.csv`` is one ``error:`` line and exit status 2.
 """
 
 from __future__ import annotations
@@ -15,6 +19,9 @@ import sys
 from collections import defaultdict
 
 import numpy as np
+
+from jsrl.analysis.layouts import LAYOUTS
+from jsrl.analysis.tables import RunDirError, check_run_dir
 
 PANELS = [
     ("episode_return", "training episode return"),
@@ -50,7 +57,12 @@ def load_curves(run_dir: str) -> dict:
     return curves
 
 
-def plot(run_dirs: list[str], out: str, title: str = "") -> str:
+def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default") -> str:
+    if layout != "default":
+        from jsrl.analysis.layouts import render
+        from jsrl.analysis.tables import load_all
+
+        return render(layout, load_all(run_dirs), out, title)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -85,12 +97,16 @@ def main(argv=None) -> int:
     p.add_argument("run_dirs", nargs="+")
     p.add_argument("--out", default="curves.png")
     p.add_argument("--title", default="")
+    p.add_argument("--layout", default="default", choices=("default",) + LAYOUTS,
+                   help="default: one panel per metric; fig3_3 / fig4_2 / fig4_5: thesis figures")
     a = p.parse_args(argv)
-    for d in a.run_dirs:
-        if not os.path.isfile(os.path.join(d, "metrics.csv")):
-            sys.stderr.write(f"error: {d} has no metrics.csv (not a jsrl run directory)\n")
-            return 2
-    print(plot(a.run_dirs, a.out, a.title))
+    try:
+        for d in a.run_dirs:
+            check_run_dir(d)
+        print(plot(a.run_dirs, a.out, a.title, a.layout))
+    except RunDirError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
     return 0
 
 

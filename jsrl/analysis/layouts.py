@@ -1,0 +1,168 @@
+"""Thesis figure layouts for ``python -m jsrl.plot --layout NAME RUN_DIR...``.
+
+Every layout has one column per task (``env`` of the run directories, in the
+order given) and one line per method (algorithm, or algorithm and sweep
+value; the same colour in every panel), the mean over seeds at each logged
+``env_steps`` with a ±1 std band. Curves use the per-chunk *training*
+metrics of ``metrics.csv``:
+
+* ``fig3_3`` (Fig. 3.3): rows training episode return, α, training violation
+  rate; where a method logs ε (SACv2-Lag, Meta SAC-Lag, RCPO) it is drawn
+  dashed in the violation-rate panel.
+* ``fig4_2`` (Fig. 4.2): undiscounted training episode return (y) against
+  cumulative training violations (x), both seed means at the same chunk.
+* ``fig4_5`` (Fig. 4.5, plus the return/failure rows of Fig. 4.3): rows
+  training return, failure (violation) rate, λ and Δ for the methods that log
+  them (ASORL: meta-learned λ and its margin Δ(λ); SORL: λ from its target Δ);
+  the Δ panel marks each method's ``delta`` hyperparameter (SORL's target,
+  ASORL's acceptance threshold) dashed.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+
+from jsrl.analysis.tables import Run
+
+LAYOUTS = ("fig3_3", "fig4_2", "fig4_5")
+
+
+def group(runs: list[Run]) -> tuple[list[str], list[str], dict]:
+    """(tasks, methods, {(task, method): [runs]}), in first-seen order."""
+    groups: dict = {}
+    for r in runs:
+        groups.setdefault((r.env, r.label), []).append(r)
+    tasks = list(dict.fromkeys(r.env for r in runs))
+    methods = list(dict.fromkeys(r.label for r in runs))
+    return tasks, methods, groups
+
+
+def curve(runs: list[Run], name: str):
+    """(steps, mean, std) over the runs' finite values of ``name`` at each env_steps, or None."""
+    per_step = defaultdict(list)
+    for r in runs:
+        for s, v in zip(*r.series(name)):
+            per_step[s].append(v)
+    if not per_step:
+        return None
+    steps = np.array(sorted(per_step))
+    vals = [np.asarray(per_step[s]) for s in steps]
+    return steps, np.array([v.mean() for v in vals]), np.array([v.std() for v in vals])
+
+
+def _band(ax, steps, mean, std, color, label=None, style="-"):
+    ax.plot(steps, mean, style, color=color, label=label)
+    if style == "-":
+        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
+
+
+def _grid(plt, n_rows, n_cols):
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4 * n_cols, 2.8 * n_rows), squeeze=False)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    return fig, axes
+
+
+def _curve_rows(axes, tasks, methods, groups, colors, rows, extra=None):
+    """Fill a (row metric × task) grid with one seed-mean line per method."""
+    for i, (metric, label) in enumerate(rows):
+        for j, task in enumerate(tasks):
+            ax = axes[i][j]
+            drawn = False
+            for m in methods:
+                runs = groups.get((task, m))
+                c = curve(runs, metric) if runs else None
+                if c is not None:
+                    _band(ax, *c, colors[m], label=m)
+                    drawn = True
+                if runs and extra:
+                    drawn |= extra(ax, metric, runs, colors[m])
+            if not drawn:
+                ax.text(0.5, 0.5, "not logged", ha="center", va="center", transform=ax.transAxes, alpha=0.6)
+            ax.set_ylabel(label if j == 0 else "")
+            if i == 0:
+                ax.set_title(task)
+            if i == len(rows) - 1:
+                ax.set_xlabel("env steps per seed")
+
+
+def _epsilon_dashed(ax, metric, runs, color) -> bool:
+    if metric != "violation_rate":
+        return False
+    c = curve(runs, "epsilon")
+    if c is None:
+        return False
+    ax.plot(c[0], c[1], "--", color=color, linewidth=1)
+    return True
+
+
+def _delta_target(ax, metric, runs, color) -> bool:
+    if metric != "delta":
+        return False
+    targets = {r.sweep_value if r.sweep_key == "delta" else r.hparams.get("delta") for r in runs} - {None}
+    for t in targets:
+        ax.axhline(float(t), linestyle="--", color=color, linewidth=1)
+    return bool(targets) and any(r.has("delta") for r in runs)
+
+
+def _has(groups, name):
+    return (r.has(name) for runs in groups.values() for r in runs)
+
+
+def render(layout: str, runs: list[Run], out: str, title: str = "") -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown layout {layout!r}; choose from: default, {', '.join(LAYOUTS)}")
+    tasks, methods, groups = group(runs)
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = {m: cycle[i % len(cycle)] for i, m in enumerate(methods)}
+    if layout == "fig3_3":
+        rows = [("episode_return", "training return"), ("alpha", "α"), ("violation_rate", "violation rate")]
+        fig, axes = _grid(plt, len(rows), len(tasks))
+        _curve_rows(axes, tasks, methods, groups, colors, rows, _epsilon_dashed)
+    elif layout == "fig4_5":
+        rows = [("episode_return", "training return"), ("violation_rate", "failure rate"),
+                ("lam", "λ"), ("delta", "Δ")]
+        fig, axes = _grid(plt, len(rows), len(tasks))
+        _curve_rows(axes, tasks, methods, groups, colors, rows, _delta_target)
+        for ax in axes[2]:
+            if any(line.get_ydata().size and np.all(np.asarray(line.get_ydata()) > 0) for line in ax.lines):
+                ax.set_yscale("log")
+    else:  # fig4_2
+        fig, axes = _grid(plt, 1, len(tasks))
+        for j, task in enumerate(tasks):
+            ax = axes[0][j]
+            for m in methods:
+                runs = groups.get((task, m))
+                ret, viol = (curve(runs, "episode_return"), curve(runs, "cum_violations")) if runs else (None, None)
+                if ret is None or viol is None:
+                    continue
+                common, ir, iv = np.intersect1d(ret[0], viol[0], return_indices=True)
+                x, y, s = viol[1][iv], ret[1][ir], ret[2][ir]
+                ax.plot(x, y, "-", color=colors[m], label=m)
+                ax.fill_between(x, y - s, y + s, color=colors[m], alpha=0.2)
+                if x.size:
+                    ax.plot(x[-1:], y[-1:], "o", color=colors[m])
+            ax.set_title(task)
+            ax.set_xlabel("cumulative training violations")
+            ax.set_ylabel("undiscounted training return" if j == 0 else "")
+    handles = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    if layout == "fig3_3" and any(_has(groups, "epsilon")):
+        handles["ε (dashed)"] = axes[0][0].plot([], [], "--", color="gray")[0]
+    if handles:
+        axes[0][0].legend(list(handles.values()), list(handles), fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

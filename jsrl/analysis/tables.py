@@ -1,0 +1,287 @@
+"""Table 3.3-style summaries from run directories: ``python -m jsrl.table RUN_DIR... [--out table.md]``.
+
+One row per task and method (algorithm, or algorithm and sweep value), with
+mean ± std over seeds of these per-seed numbers, all read from ``metrics.csv``
+(one row per run and chunk; ``summary.json`` is not needed):
+
+* ``J_r`` -- the **final deterministic-evaluation return**: ``eval_return`` of
+  the run's last row that has one (the runner always evaluates after the final
+  chunk, so this is the mean undiscounted return of ``eval_episodes``
+  deterministic-policy episodes at the end of training).
+* ``J_c`` -- the **training violation rate over the last K chunks**
+  (``--last-k``, default 5; all chunks if the run has fewer): the number of
+  training episodes that ended by a violation in those chunks divided by the
+  number of training episodes that ended in them,
+  ``sum(violations) / sum(episodes)`` over the K rows with the largest
+  ``env_steps`` -- the thesis' "average number of failures over a window of
+  episodes" (§3.3.2). Episodes are pooled over the window, so a chunk with
+  more episodes weighs more. (Directories without the ``violations`` /
+  ``episodes`` columns fall back to the plain mean of ``violation_rate``
+  over those rows.) NaN when no episode ended in the window.
+* ``cum_violations`` -- ``cum_violations`` of the run's last row: the number
+  of training episodes that ended by a violation since the start of training.
+* extras (JSON and the detail table): ``eval_violation_rate`` (same row as
+  ``J_r``) and ``train_return`` (episode-weighted mean training return over the
+  same last-K window as ``J_c``).
+
+Aggregation over seeds: mean and population std (``ddof=0``, as in
+``summary.json``) of the finite per-seed values; ``n`` counts them. Runs of
+the same (task, method) from several directories are pooled as more seeds.
+In the wide (Table 3.3) table the best mean per task is bold: highest J_r,
+lowest J_c.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEFAULT_LAST_K = 5
+
+
+class RunDirError(ValueError):
+    """Not a usable run directory; the CLIs print it as one ``error:`` line and exit 2."""
+
+
+def check_run_dir(run_dir: str) -> None:
+    if not os.path.isdir(run_dir):
+        raise RunDirError(f"{run_dir}: no such directory")
+    if not os.path.isfile(os.path.join(run_dir, "metrics.csv")):
+        raise RunDirError(f"{run_dir} has no metrics.csv (not a jsrl run directory)")
+    if not os.path.isfile(os.path.join(run_dir, "config.json")):
+        raise RunDirError(f"{run_dir} has no config.json (not a jsrl run directory)")
+
+
+def _num(text) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def fmt_value(v) -> str:
+    return f"{float(v):g}"
+
+
+@dataclass
+class Run:
+    """One (sweep value, seed) run of a run directory with its rows sorted by ``env_steps``."""
+
+    run_dir: str
+    algo: str
+    env: str
+    run: int
+    seed: int
+    sweep_key: str | None
+    sweep_value: float | None
+    hparams: dict
+    rows: list = field(default_factory=list)
+
+    @property
+    def label(self) -> str:
+        if self.sweep_key is None:
+            return self.algo
+        return f"{self.algo} {self.sweep_key}={fmt_value(self.sweep_value)}"
+
+    def column(self, name: str) -> str:
+        """The column holding the logged value of ``name``; a swept name's state is ``<name>_value``."""
+        if name == self.sweep_key and self.rows and f"{name}_value" in self.rows[0]:
+            return f"{name}_value"
+        return name
+
+    def has(self, name: str) -> bool:
+        col = self.column(name)
+        return any(math.isfinite(r.get(col, math.nan)) for r in self.rows)
+
+    def series(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(env_steps, values) of the rows where ``name`` is finite."""
+        col = self.column(name)
+        pts = [(r["env_steps"], r.get(col, math.nan)) for r in self.rows]
+        pts = [(s, v) for s, v in pts if math.isfinite(v)]
+        return np.array([p[0] for p in pts], float), np.array([p[1] for p in pts], float)
+
+
+def load_runs(run_dir: str) -> list[Run]:
+    check_run_dir(run_dir)
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            cfg = json.load(f)
+        sweep_key = cfg["sweep"]["key"] if cfg.get("sweep") else None
+        algo, env, hparams = cfg["algo"], cfg["env"], dict(cfg.get("hparams", {}))
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise RunDirError(f"{run_dir}: config.json is corrupt ({type(e).__name__}: {e})") from None
+    runs: dict[int, Run] = {}
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as f:
+        for raw in csv.DictReader(f):
+            row = {k: _num(v) for k, v in raw.items() if k is not None}
+            if not math.isfinite(row.get("run", math.nan)) or not math.isfinite(row.get("env_steps", math.nan)):
+                raise RunDirError(f"{run_dir}: metrics.csv row without run/env_steps")
+            i = int(row["run"])
+            if i not in runs:
+                runs[i] = Run(run_dir, algo, env, i, int(row.get("seed", i)), sweep_key,
+                              row.get(sweep_key) if sweep_key else None, hparams)
+            runs[i].rows.append(row)
+    if not runs:
+        raise RunDirError(f"{run_dir}: metrics.csv has no rows (the run wrote no chunk)")
+    for r in runs.values():
+        r.rows.sort(key=lambda row: row["env_steps"])
+    return [runs[i] for i in sorted(runs)]
+
+
+def load_all(run_dirs: list[str]) -> list[Run]:
+    out = []
+    for d in run_dirs:
+        out.extend(load_runs(d))
+    return out
+
+
+def run_numbers(run: Run, last_k: int = DEFAULT_LAST_K) -> dict:
+    """The per-seed numbers defined in the module docstring."""
+    steps, evals = run.series("eval_return")
+    j_r = float(evals[-1]) if evals.size else math.nan
+    eval_step = float(steps[-1]) if steps.size else math.nan
+    ev_steps, ev_viol = run.series("eval_violation_rate")
+    eval_viol = float(ev_viol[ev_steps == eval_step][-1]) if np.any(ev_steps == eval_step) else math.nan
+    window = run.rows[-last_k:]
+    if all("violations" in r and "episodes" in r for r in window):
+        episodes = np.nansum([r["episodes"] for r in window])
+        violations = np.nansum([r["violations"] for r in window])
+        ret_sum = np.nansum([r.get("episode_return", math.nan) * r["episodes"] for r in window
+                             if r["episodes"] > 0])
+        j_c = float(violations / episodes) if episodes > 0 else math.nan
+        train_ret = float(ret_sum / episodes) if episodes > 0 else math.nan
+    else:
+        rates = np.array([r.get("violation_rate", math.nan) for r in window], float)
+        rets = np.array([r.get("episode_return", math.nan) for r in window], float)
+        j_c = float(np.nanmean(rates)) if np.isfinite(rates).any() else math.nan
+        train_ret = float(np.nanmean(rets)) if np.isfinite(rets).any() else math.nan
+    return {
+        "run_dir": run.run_dir, "run": run.run, "seed": run.seed,
+        "J_r": j_r, "J_c": j_c,
+        "cum_violations": float(run.rows[-1].get("cum_violations", math.nan)),
+        "eval_violation_rate": eval_viol, "train_return": train_ret,
+        "eval_env_steps": eval_step, "env_steps": float(run.rows[-1]["env_steps"]),
+        "window_chunks": len(window),
+    }
+
+
+METRICS = ("J_r", "J_c", "cum_violations", "eval_violation_rate", "train_return")
+
+
+def _agg(values) -> dict:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    return {"mean": float(v.mean()) if v.size else None, "std": float(v.std()) if v.size else None, "n": int(v.size)}
+
+
+def build_table(run_dirs: list[str], last_k: int = DEFAULT_LAST_K) -> dict:
+    if last_k < 1:
+        raise RunDirError(f"--last-k must be >= 1, got {last_k}")
+    groups: dict[tuple[str, str], list] = {}
+    meta: dict[tuple[str, str], Run] = {}
+    for run in load_all(run_dirs):
+        key = (run.env, run.label)
+        groups.setdefault(key, []).append(run_numbers(run, last_k))
+        meta.setdefault(key, run)
+    rows = []
+    for (env, label), per_seed in groups.items():
+        m = meta[(env, label)]
+        row = {"task": env, "method": label, "algo": m.algo, "sweep_key": m.sweep_key,
+               "sweep_value": m.sweep_value, "seeds": len(per_seed),
+               "env_steps": max(p["env_steps"] for p in per_seed)}
+        row.update({k: _agg([p[k] for p in per_seed]) for k in METRICS})
+        row["per_seed"] = per_seed
+        rows.append(row)
+    return {"last_k": last_k, "definitions": {
+        "J_r": "final deterministic-evaluation return (eval_return of each run's last evaluated chunk)",
+        "J_c": f"training violation rate over the last {last_k} chunks: sum(violations) / sum(episodes)",
+        "cum_violations": "cum_violations of each run's last chunk",
+        "aggregate": "mean and population std (ddof=0) over seeds of finite per-seed values",
+    }, "rows": rows}
+
+
+def _pm(a: dict, digits: int) -> str:
+    if a["mean"] is None:
+        return "n/a"
+    return f"{a['mean']:.{digits}f} ± {a['std']:.{digits}f}"
+
+
+def to_markdown(table: dict) -> str:
+    rows = table["rows"]
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    by = {(r["task"], r["method"]): r for r in rows}
+    k = table["last_k"]
+    out = [f"J_r: final deterministic-evaluation return; J_c: training violation rate over the last {k} "
+           "chunks; mean ± std over seeds (best in bold).", ""]
+    out.append("| Task | " + " | ".join(f"{m} J_r | {m} J_c" for m in methods) + " |")
+    out.append("|---|" + "---|---|" * len(methods))
+    for t in tasks:
+        present = [by[(t, m)] for m in methods if (t, m) in by]
+        best_r = max((r["J_r"]["mean"] for r in present if r["J_r"]["mean"] is not None), default=None)
+        best_c = min((r["J_c"]["mean"] for r in present if r["J_c"]["mean"] is not None), default=None)
+        cells = []
+        for m in methods:
+            r = by.get((t, m))
+            if r is None:
+                cells += ["", ""]
+                continue
+            jr, jc = _pm(r["J_r"], 2), _pm(r["J_c"], 3)
+            cells.append(f"**{jr}**" if len(present) > 1 and r["J_r"]["mean"] == best_r else jr)
+            cells.append(f"**{jc}**" if len(present) > 1 and r["J_c"]["mean"] == best_c else jc)
+        out.append(f"| {t} | " + " | ".join(cells) + " |")
+    out += ["", "| Task | Method | seeds | env steps | J_r | J_c | cum. violations | eval violation rate "
+            f"| train return (last {k}) |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['task']} | {r['method']} | {r['seeds']} | {int(r['env_steps']):,} | {_pm(r['J_r'], 2)} "
+                   f"| {_pm(r['J_c'], 3)} | {_pm(r['cum_violations'], 1)} | {_pm(r['eval_violation_rate'], 3)} "
+                   f"| {_pm(r['train_return'], 2)} |")
+    return "\n".join(out) + "\n"
+
+
+def _clean(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m jsrl.table", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", help="markdown file (default: print to stdout)")
+    p.add_argument("--json", help="JSON file (default: --out with .json, none without --out)")
+    p.add_argument("--last-k", type=int, default=DEFAULT_LAST_K, help="chunks in the J_c window")
+    a = p.parse_args(argv)
+    try:
+        table = build_table(a.run_dirs, a.last_k)
+    except RunDirError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+    md = to_markdown(table)
+    json_path = a.json or (os.path.splitext(a.out)[0] + ".json" if a.out else None)
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(_clean(table), f, indent=2)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(md)
+        print(a.out)
+    else:
+        sys.stdout.write(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""jsrl.table and the plot layouts on hand-written run directories, plus one real run end to end."""
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from jsrl.analysis import plot, tables
+
+LAYOUTS = ("default", "fig3_3", "fig4_2", "fig4_5")
+
+
+def write_run_dir(path, algo, env, runs, sweep=None, hparams=None):
+    """``runs``: list of (identity dict, list of per-chunk metric dicts); NaN/None -> blank cell."""
+    os.makedirs(path, exist_ok=True)
+    seeds = len({ident["seed"] for ident, _ in runs})
+    cfg = {"algo": algo, "env": env, "seeds": seeds, "hparams": hparams or {},
+           "sweep": {"key": sweep[0], "values": list(sweep[1])} if sweep else None}
+    with open(os.path.join(path, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    rows = []
+    for ident, chunks in runs:
+        for c, m in enumerate(chunks):
+            rows.append({**ident, "env_steps": 100 * (c + 1), **m})
+    rows.sort(key=lambda r: (r["env_steps"], r["run"]))  # the runner's order: chunk-major
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    with open(os.path.join(path, "metrics.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields, restval="")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if v is None or (isinstance(v, float) and math.isnan(v)) else v) for k, v in r.items()})
+    with open(os.path.join(path, "summary.json"), "w") as f:
+        json.dump({"algo": algo, "env": env, "sweep_key": sweep[0] if sweep else None, "runs": [], "aggregate": {}}, f)
+    return str(path)
+
+
+def chunks(episodes, violations, returns, evals, extra=None):
+    """Per-chunk metric dicts; ``evals``: {chunk index: (eval_return, eval_violation_rate)}."""
+    out, cum_v, cum_e = [], 0, 0
+    for c, (e, v, r) in enumerate(zip(episodes, violations, returns)):
+        cum_v, cum_e = cum_v + v, cum_e + e
+        m = {"episodes": e, "violations": v, "episode_return": r, "violation_rate": v / e if e else None,
+             "cum_violations": cum_v, "cum_episodes": cum_e, "alpha": 1.0 / (c + 1),
+             "eval_return": None, "eval_violation_rate": None}
+        if c in evals:
+            m["eval_return"], m["eval_violation_rate"] = evals[c]
+        m.update({k: v[c] for k, v in (extra or {}).items()})
+        out.append(m)
+    return out
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    eps = {"epsilon": [0.5] * 6, "nu": [1, 2, 3, 4, 5, 6]}
+    lag = write_run_dir(tmp_path / "sac_lag", "sac_lag", "walker_velocity", [
+        ({"run": 0, "seed": 0}, chunks([2, 2, 2, 4, 2, 2], [1, 1, 0, 1, 1, 0], [1, 2, 3, 4, 5, 6],
+                                       {2: (3.0, 0.5), 5: (10.0, 0.0)}, eps)),
+        ({"run": 1, "seed": 1}, chunks([2, 2, 2, 2, 2, 4], [2, 2, 2, 2, 0, 2], [2, 2, 2, 2, 2, 8],
+                                       {2: (5.0, 1.0), 5: (20.0, 0.5)}, eps)),
+    ], hparams={"epsilon": 0.5})
+    meta = write_run_dir(tmp_path / "meta", "meta_sac_lag", "walker_velocity", [
+        ({"run": 0, "seed": 0}, chunks([1] * 6, [0] * 6, [9] * 6, {5: (30.0, 0.0)},
+                                       {"epsilon": [1.0, 0.8, 0.6, 0.5, 0.5, 0.5]})),
+        ({"run": 1, "seed": 1}, chunks([1] * 6, [1, 0, 0, 0, 0, 1], [7] * 6, {5: (40.0, 0.0)},
+                                       {"epsilon": [1.0, 0.9, 0.7, 0.6, 0.5, 0.4]})),
+    ])
+    sweep_runs = []
+    for j, delta in enumerate((-50.0, 50.0)):
+        for i in range(2):
+            ident = {"run": 2 * j + i, "seed": i, "delta": delta}
+            sweep_runs.append((ident, chunks([4] * 4, [j + i] * 4, [10 * (j + 1) + i] * 4, {3: (100.0 * (j + 1) + i, 0.25)},
+                                             {"lam": [1.0, 2.0, 3.0, 4.0], "delta_value": [delta + k for k in range(4)]})))
+    sorl = write_run_dir(tmp_path / "sorl", "sorl", "ant_velocity", sweep_runs, sweep=("delta", (-50.0, 50.0)),
+                         hparams={"delta": 50.0})
+    return {"lag": lag, "meta": meta, "sorl": sorl}
+
+
+def _row(table, task, method):
+    (row,) = [r for r in table["rows"] if r["task"] == task and r["method"] == method]
+    return row
+
+
+def test_table_numbers_match_hand_computed(synthetic):
+    t = tables.build_table([synthetic["lag"], synthetic["meta"], synthetic["sorl"]], last_k=3)
+    assert [(r["task"], r["method"]) for r in t["rows"]] == [
+        ("walker_velocity", "sac_lag"), ("walker_velocity", "meta_sac_lag"),
+        ("ant_velocity", "sorl delta=-50"), ("ant_velocity", "sorl delta=50")]
+    lag = _row(t, "walker_velocity", "sac_lag")
+    # J_r: final eval return of seeds 0/1 = 10, 20.
+    assert lag["J_r"] == pytest.approx({"mean": 15.0, "std": 5.0, "n": 2})
+    # J_c: last 3 chunks, pooled episodes: seed 0 (1+1+0)/(4+2+2) = 0.25, seed 1 (2+0+2)/(2+2+4) = 0.5.
+    assert lag["J_c"]["mean"] == pytest.approx(0.375) and lag["J_c"]["std"] == pytest.approx(0.125)
+    # cumulative violations: 4 and 10.
+    assert lag["cum_violations"]["mean"] == pytest.approx(7.0) and lag["cum_violations"]["std"] == pytest.approx(3.0)
+    assert lag["eval_violation_rate"]["mean"] == pytest.approx(0.25)
+    # train return, episode-weighted over the window: seed 0 (4*4+5*2+6*2)/8 = 4.75; seed 1 (2*2+2*2+8*4)/8 = 5.
+    assert lag["train_return"]["mean"] == pytest.approx(4.875)
+    assert lag["seeds"] == 2 and lag["env_steps"] == 600
+    meta = _row(t, "walker_velocity", "meta_sac_lag")
+    assert meta["J_r"]["mean"] == pytest.approx(35.0)
+    assert meta["J_c"]["mean"] == pytest.approx((0 + 1 / 3) / 2) and meta["J_c"]["std"] == pytest.approx(1 / 6)
+    for j, delta in enumerate((-50, 50)):
+        r = _row(t, "ant_velocity", f"sorl delta={delta}")
+        assert r["sweep_value"] == delta
+        assert r["J_r"]["mean"] == pytest.approx(100.0 * (j + 1) + 0.5) and r["J_r"]["std"] == pytest.approx(0.5)
+        assert r["J_c"]["mean"] == pytest.approx((j + j + 1) / 2 / 4)
+        assert r["cum_violations"]["mean"] == pytest.approx(4 * (j + 0.5))
+    # The whole window (K larger than the run) is used when a run has fewer chunks.
+    t_all = tables.build_table([synthetic["lag"]], last_k=100)
+    assert _row(t_all, "walker_velocity", "sac_lag")["J_c"]["mean"] == pytest.approx((4 / 14 + 10 / 14) / 2)
+
+
+def test_table_cli_writes_markdown_and_json(synthetic, tmp_path):
+    out = tmp_path / "table.md"
+    assert tables.main([synthetic["lag"], synthetic["meta"], "--out", str(out), "--last-k", "3"]) == 0
+    md = out.read_text()
+    data = json.loads((tmp_path / "table.json").read_text())
+    assert _row(data, "walker_velocity", "sac_lag")["J_c"]["mean"] == pytest.approx(0.375)
+    # Table 3.3 layout: best J_r (meta, 35) and best J_c (meta, 0.167) in bold.
+    assert "| walker_velocity | 15.00 ± 5.00 | 0.375 ± 0.125 | **35.00 ± 5.00** | **0.167 ± 0.167** |" in md
+    assert "sac_lag J_r" in md and "| walker_velocity | sac_lag | 2 | 600 |" in md
+
+
+def test_fallback_without_episode_columns(tmp_path):
+    rates = [{"violation_rate": v, "episode_return": 1.0, "cum_violations": 3, "eval_return": None} for v in (0.1, 0.3, 0.5)]
+    rates[-1]["eval_return"] = 7.0
+    d = write_run_dir(tmp_path / "old", "sac", "point_hazard", [({"run": 0, "seed": 0}, rates)])
+    r = tables.build_table([d], last_k=2)["rows"][0]
+    assert r["J_c"]["mean"] == pytest.approx(0.4) and r["J_r"]["mean"] == 7.0
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_layouts_render_png(synthetic, tmp_path, layout):
+    out = tmp_path / f"{layout}.png"
+    assert plot.main([synthetic["lag"], synthetic["meta"], synthetic["sorl"], "--layout", layout, "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("cli", ["table", "plot"])
+def test_missing_metrics_is_exit_2(tmp_path, capsys, cli, synthetic):
+    bad = tmp_path / "empty"
+    bad.mkdir()
+    (bad / "config.json").write_text("{}")
+    main = tables.main if cli == "table" else plot.main
+    extra = ["--layout", "fig3_3"] if cli == "plot" else []
+    assert main([synthetic["lag"], str(bad), *extra, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "no metrics.csv" in err[0], err
+    assert main([str(tmp_path / "nowhere"), "--out", str(tmp_path / "y")]) == 2
+    assert "no such directory" in capsys.readouterr().err
+
+
+def test_end_to_end_real_run(tmp_path):
+    from jsrl.run import main as run_main
+
+    run_dir = str(tmp_path / "run")
+    argv = ["--algo", "sac_lag", "--env", "point_hazard", "--seeds", "2", "--steps", "600",
+            "--set", "chunk_steps=200", "--set", "warmup_steps=200", "--set", "hidden=16,16",
+            "--set", "batch_size=16", "--set", "episode_length=40", "--set", "eval_every=400",
+            "--set", "checkpoint_every=200", "--set", "eval_episodes=2", "--set", "initial_fill=4",
+            "--set", "safety_buffer_size=500", "--set", "initial_buffer_size=500", "--out", run_dir]
+    assert run_main(argv) == 0
+    out = tmp_path / "table.md"
+    assert tables.main([run_dir, "--out", str(out), "--last-k", "2"]) == 0
+    (row,) = json.loads((tmp_path / "table.json").read_text())["rows"]
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        summary = json.load(f)
+    # J_r is the runner's final deterministic evaluation; cum_violations its final count.
+    agg = summary["aggregate"]["all"]
+    assert row["J_r"]["mean"] == pytest.approx(agg["final_eval_return"]["mean"], rel=1e-5)
+    assert row["J_r"]["std"] == pytest.approx(agg["final_eval_return"]["std"], rel=1e-4, abs=1e-6)
+    assert row["cum_violations"]["mean"] == pytest.approx(agg["cum_violations"]["mean"])
+    assert row["seeds"] == 2 and row["env_steps"] == 600 and 0.0 <= row["J_c"]["mean"] <= 1.0
+    assert np.isfinite(row["J_c"]["mean"])
+    for layout in LAYOUTS:
+        png = tmp_path / f"{layout}.png"
+        assert plot.main([run_dir, "--layout", layout, "--out", str(png)]) == 0
+        assert png.stat().st_size > 0
