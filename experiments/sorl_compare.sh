@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Chapter 4, §4.3.4-4.3.5: SORL and ASORL vs. SAC+C and SACv2-Lag on walker_velocity
+# and hopper_velocity (return / failure-rate rows of Fig. 4.3, λ and Δ traces of
+# Fig. 4.5, and a Table 3.3-style summary).
+#   STEPS (300000), SEEDS (5), OUT_ROOT (runs/experiments/sorl_compare),
+#   SORL_DELTA (unset: jsrl's default Δ for sorl; the thesis tunes it per task);
+#   further arguments go to every `python -m jsrl.run`.
+source "$(dirname "$0")/_common.sh"
+STEPS=${STEPS:-300000}
+SEEDS=${SEEDS:-5}
+OUT_ROOT=${OUT_ROOT:-runs/experiments/sorl_compare}
+TASKS=${TASKS:-"walker_velocity hopper_velocity"}
+ALGOS="sorl asorl sac_c sac_lag"
+
+dirs=()
+for env in $TASKS; do
+  for algo in $ALGOS; do
+    extra=()
+    if [[ $algo == sorl && -n ${SORL_DELTA:-} ]]; then extra=(--set "delta=$SORL_DELTA"); fi
+    dir="$OUT_ROOT/$env/$algo"
+    run_one "$dir" --algo "$algo" --env "$env" --seeds "$SEEDS" --steps "$STEPS" ${extra[@]+"${extra[@]}"} "$@"
+    dirs+=("$dir")
+  done
+done
+finish "$OUT_ROOT" "fig4_5 fig4_2 fig3_3" "${dirs[@]}"
