@@ -1,23 +1,32 @@
 # Shared helpers of the experiment scripts (sourced, not run).
 #   run_one DIR ARGS...   train into DIR unless it already holds a finished run (summary.json);
-#                         a run directory with checkpoints but no summary is resumed instead.
+#                         an unfinished one is resumed from its checkpoint, or moved aside to
+#                         DIR.unfinished.<time> and retrained when it has none.
 #   finish OUT_ROOT LAYOUT... DIRS...  write OUT_ROOT/table.md (+ table.json) and one PNG per layout.
 set -euo pipefail
 
 PYTHON=${PYTHON:-python}
 
 run_one() {
-  local dir=$1
+  local dir=$1 rc=0
   shift
   if [[ -f "$dir/summary.json" ]]; then
     echo "== $dir: finished run found, skipping"
-  elif [[ -d "$dir/checkpoints" ]]; then
-    echo "== $dir: resuming"
-    "$PYTHON" -m jsrl.run --resume "$dir"
-  else
-    echo "== $dir: $*"
-    "$PYTHON" -m jsrl.run "$@" --out "$dir"
+    return 0
   fi
+  if [[ -d "$dir/checkpoints" ]]; then
+    echo "== $dir: resuming"
+    "$PYTHON" -m jsrl.run --resume "$dir" || rc=$?
+    [[ $rc == 0 ]] && return 0
+    [[ $rc != 2 ]] && return $rc  # 3: non-finite loss, 130: interrupted -- stop the script
+  fi
+  if [[ -e "$dir" ]]; then  # an unfinished run that cannot be resumed: keep it aside, start over
+    local aside="$dir.unfinished.$(date +%Y%m%d-%H%M%S)"
+    echo "== $dir: cannot be resumed, moving it to $aside"
+    mv "$dir" "$aside"
+  fi
+  echo "== $dir: $*"
+  "$PYTHON" -m jsrl.run "$@" --out "$dir"
 }
 
 # finish OUT_ROOT "layout1 layout2" DIR...
