@@ -48,7 +48,7 @@ def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, up
     hp = batched_hparams(cfg, runs)
     keys = jax.random.split(jax.random.PRNGKey(0), len(runs))
     state = jax.jit(jax.vmap(trainer.init))(keys, hp)
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
+    chunk = jax.jit(trainer.chunk_many, donate_argnums=0)
     t = time.time()
     compiled = chunk.lower(state, 0).compile()
     compile_s = time.time() - t

@@ -31,7 +31,7 @@ def trained():
     hp = {k: jnp.full((SEEDS,), FAST.get(k, v), jnp.float32) for k, v in agent.hparams.items()}
     keys = jax.random.split(jax.random.PRNGKey(42), SEEDS)
     state = jax.jit(jax.vmap(trainer.init))(keys, hp)
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    chunk = jax.jit(trainer.chunk_many)
     history = []
     for c in range(LOOP.num_chunks):
         state, m = chunk(state, c * LOOP.chunk_iters)

@@ -81,10 +81,12 @@ class TrainState(NamedTuple):
 
 
 class Trainer(NamedTuple):
-    """Pure pieces of a run. ``init``/``chunk``/``evaluate`` act on ONE run; vmap them over runs."""
+    """Pure pieces of a run. ``init``/``chunk``/``evaluate`` act on ONE run (vmap them over
+    runs); ``chunk_many`` takes a leading run axis and is what the host loop jits."""
 
     init: object  # (key, hp) -> TrainState
     chunk: object  # (TrainState, t0) -> (TrainState, metrics); t0 = first iteration index
+    chunk_many: object  # the same for a leading run axis; resets only when some run needs one
     evaluate: object  # (TrainState, key) -> {"eval_return", "eval_violation_rate", ...}
     train: object  # (key, hp) -> (TrainState, per-chunk metrics): the whole run, pure
     cfg: LoopConfig
@@ -131,6 +133,7 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         return TrainState(agent_state, env_state, buffers, stats, key)
 
     def env_iteration(ts: TrainState, t):
+        """Step one run's envs and store the transitions; resets happen in :func:`reset_finished`."""
         key, k_act, k_rand, k_reset = jax.random.split(ts.key, 4)
         obs = ts.env.obs
         policy_action, extras = agent.act(ts.agent, obs, k_act, False)
@@ -149,21 +152,14 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             "terminated": terminated(nxt),
             "extras": extras,
         }
-        violated = cost > 0
         keep_main = jnp.ones_like(cost) if agent.routing.main_keeps_violations else 1.0 - cost
-        fresh = v_reset(jax.random.split(k_reset, n))
-        done = nxt.done > 0
-        env_state = tmap(
-            lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b), fresh, nxt
-        )
-        buffers = Buffers(
+        buffers = ts.buffers._replace(
             main=ring_add(ts.buffers.main, transition, keep_main),
-            safety=ring_add(ts.buffers.safety, transition, violated),
-            initial=ring_add(ts.buffers.initial, fresh.obs, done),
+            safety=ring_add(ts.buffers.safety, transition, cost > 0),
         )
         ret = ts.stats.ret + nxt.reward
         length = ts.stats.length + 1
-        ended = done.astype(jnp.float32)
+        ended = (nxt.done > 0).astype(jnp.float32)
         step_stats = {
             "episodes": jnp.sum(ended),
             "return_sum": jnp.sum(ended * ret),
@@ -177,7 +173,23 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             ts.stats.episodes + step_stats["episodes"],
             ts.stats.violations + step_stats["violations"],
         )
-        return ts._replace(env=env_state, buffers=buffers, stats=stats, key=key), step_stats
+        return ts._replace(env=nxt, buffers=buffers, stats=stats, key=key), step_stats, k_reset
+
+    def reset_one(ts: TrainState, k_reset):
+        """Replace one run's finished envs by fresh resets; their observations enter D_0."""
+        fresh = v_reset(jax.random.split(k_reset, n))
+        done = ts.env.done > 0
+        env_state = tmap(
+            lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b), fresh, ts.env
+        )
+        initial = ring_add(ts.buffers.initial, fresh.obs, done)
+        return ts._replace(env=env_state, buffers=ts.buffers._replace(initial=initial))
+
+    def reset_finished(ts: TrainState, k_reset):
+        """All runs at once (leading run axis): a reset costs about half an MJX step, so it
+        is computed only on iterations where some episode of some run ended. The
+        predicate is unbatched, so this is a real branch, not a select."""
+        return jax.lax.cond(jnp.any(ts.env.done > 0), jax.vmap(reset_one), lambda s, k: s, ts, k_reset)
 
     def update_block(agent_state, buffers, key):
         def one(carry, k):
@@ -192,11 +204,8 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         )
         return agent_state, metrics
 
-    def iteration(carry, t):
-        ts, sums = carry
-        ts, step_stats = env_iteration(ts, t)
+    def update_one(ts: TrainState, t):
         key, k_upd = jax.random.split(ts.key)
-        ts = ts._replace(key=key)
 
         def do_update(args):
             agent_state, buffers, k = args
@@ -208,10 +217,17 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             m = jax.eval_shape(lambda: update_block(agent_state, buffers, k)[1])
             return agent_state, tmap(lambda x: jnp.zeros(x.shape, x.dtype), m), jnp.zeros(())
 
+        # t is unbatched: under vmap over runs this stays a branch (warm-up skips the update).
         agent_state, metrics, updated = jax.lax.cond(
             t >= warmup_iters, do_update, skip, (ts.agent, ts.buffers, k_upd)
         )
-        ts = ts._replace(agent=agent_state)
+        return ts._replace(agent=agent_state, key=key), metrics, updated
+
+    def iteration(carry, t):
+        ts, sums = carry  # every leaf has a leading run axis
+        ts, step_stats, k_reset = jax.vmap(env_iteration, in_axes=(0, None))(ts, t)
+        ts = reset_finished(ts, k_reset)
+        ts, metrics, updated = jax.vmap(update_one, in_axes=(0, None))(ts, t)
         sums = {
             **{k: sums[k] + v for k, v in step_stats.items()},
             "updates": sums["updates"] + updated,
@@ -219,16 +235,10 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         }
         return (ts, sums), None
 
-    def chunk(ts: TrainState, t0):
-        m_shape = jax.eval_shape(lambda: agent.update(ts.agent, ts.buffers, ts.key)[1])
-        zero = jnp.zeros(())
-        sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
-        sums["updates"] = zero
-        sums["update_metrics"] = tmap(lambda x: jnp.zeros(x.shape, x.dtype), m_shape)
-        (ts, sums), _ = jax.lax.scan(iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll)
+    def chunk_summary(ts: TrainState, sums):
         episodes = sums["episodes"]
         safe_div = lambda a, b: jnp.where(b > 0, a / jnp.maximum(b, 1), jnp.nan)
-        metrics = {
+        return {
             "episodes": episodes,
             "episode_return": safe_div(sums["return_sum"], episodes),
             "episode_length": safe_div(sums["length_sum"], episodes),
@@ -241,7 +251,25 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             **{k: safe_div(v, sums["updates"]) for k, v in sums["update_metrics"].items()},
             **agent.scalars(ts.agent),
         }
-        return ts, metrics
+
+    def chunk_many(ts: TrainState, t0):
+        """One chunk of every run; ``ts`` has a leading run axis (what the CLI jits)."""
+        one = tmap(lambda x: x[0], ts)
+        m_shape = jax.eval_shape(lambda: agent.update(one.agent, one.buffers, one.key)[1])
+        runs = jax.tree_util.tree_leaves(ts)[0].shape[0]
+        zero = jnp.zeros((runs,))
+        sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
+        sums["updates"] = zero
+        sums["update_metrics"] = tmap(lambda x: jnp.zeros((runs,) + x.shape, x.dtype), m_shape)
+        (ts, sums), _ = jax.lax.scan(
+            iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll
+        )
+        return ts, jax.vmap(chunk_summary)(ts, sums)
+
+    def chunk(ts: TrainState, t0):
+        """One chunk of ONE run (no run axis)."""
+        ts, metrics = chunk_many(tmap(lambda x: x[None], ts), t0)
+        return tmap(lambda x: x[0], ts), tmap(lambda x: x[0], metrics)
 
     def evaluate(ts: TrainState, key):
         """Deterministic-policy return and violation rate over ``eval_episodes`` episodes."""
@@ -280,4 +308,4 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
 
         return jax.lax.scan(body, ts, jnp.arange(cfg.num_chunks))
 
-    return Trainer(init, chunk, evaluate, train, cfg)
+    return Trainer(init, chunk, chunk_many, evaluate, train, cfg)

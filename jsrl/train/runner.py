@@ -136,7 +136,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     hp_dev = placement.put(sharding.pad(hp, n_padded))
 
     init_all = jax.jit(jax.vmap(trainer.init))
-    chunk_all = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
+    chunk_all = jax.jit(trainer.chunk_many, donate_argnums=0)
     eval_all = jax.jit(jax.vmap(trainer.evaluate))
 
     loop = cfg.loop
