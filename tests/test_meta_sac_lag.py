@@ -8,6 +8,8 @@
   Eq. 3.26 is exact, but the term it drops through ε'(α) is not zero for ReLU
   networks (their Hessian in the *parameters* is not zero);
 * the ν'_copy stop-gradient of Eq. 3.5;
+* the fused meta step ``update`` runs (one inner-step linearisation, two
+  pullbacks) against ``jax.grad`` of the reference objectives, to 1e-10;
 * a short training run on point_hazard: α ∈ (0, 1], ε and α move, and the
   routing of Algorithm 1 lines 8-11 (violations in D_c only).
 """
@@ -25,7 +27,7 @@ from jsrl.config import ALGOS
 from jsrl.envs.core import SafeEnv
 from jsrl.envs.toy import PointHazard
 from jsrl.train.loop import LoopConfig, make_train
-from jsrl.train.replay import Buffers, ring_add, ring_init
+from jsrl.train.replay import Buffers, ring_add, ring_init, ring_sample, union_sample
 
 tmap = jax.tree_util.tree_map
 OBS, ACT, BATCH = 3, 2, 8
@@ -220,6 +222,94 @@ def test_nu_copy_stop_gradient(problems):
     assert _rel(n["number_no_sg"], n["detached"]) <= 1e-12, n
     assert _rel(n["attached"], n["detached"]) > 1e-2, n
     assert _rel(n["attached"], n["fd_moving"]) <= 1e-4, n
+
+
+# --- the fused meta step (one inner-step forward pass) vs the reference -----
+
+FUSED_CASES = [(i, o) for i in ("rmsprop", "sgd") for o in ("linear", "nonlinear")]
+EPS_LR = 0.1
+
+
+def _reference(nets, inp, eps, alpha, inner, objective, eps_lr):
+    """∇_ε and ∇_α by plain ``jax.grad`` of the reference objectives (two inner-step passes)."""
+    (j_eps, out), g_eps = jax.value_and_grad(msl.epsilon_objective, has_aux=True)(eps, alpha, inp, nets, inner,
+                                                                                  objective)
+    eps_new = eps + eps_lr * g_eps
+    j_alpha, g_alpha = jax.value_and_grad(lambda a: msl.alpha_objective(a, eps, eps_new, inp, nets, inner)[0])(alpha)
+    return {"g_eps": g_eps, "g_alpha": g_alpha, "j_eps": j_eps, "j_alpha": j_alpha, "eps_new": eps_new,
+            "nu": out[2], "actor": out[0], "actor_opt": out[1], "logp": out[3]["logp"]}
+
+
+def _assert_close(fused, ref, tol=1e-10):
+    for name in ("g_eps", "g_alpha", "j_eps", "j_alpha", "eps_new", "nu", "logp"):
+        assert abs(float(ref[name])) > 1e-8, (name, ref[name])  # not trivially zero
+        assert _rel(float(fused[name]), float(ref[name])) <= tol, (name, fused[name], ref[name])
+    for name in ("actor", "actor_opt"):
+        for x, y in zip(jax.tree_util.tree_leaves(fused[name]), jax.tree_util.tree_leaves(ref[name])):
+            assert x.dtype == y.dtype == jnp.float64
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=tol, atol=0)
+
+
+@pytest.mark.parametrize("inner,objective", FUSED_CASES)
+def test_fused_meta_step_equals_reference_gradients(problems, inner, objective):
+    """meta_step (one vjp of the inner step, two pullbacks) == jax.grad of epsilon_/alpha_objective."""
+    nets, inp = problems[inner]
+
+    @jax.jit
+    def numbers(inp, eps, alpha):
+        m = msl.meta_step(eps, alpha, inp, nets, EPS_LR, inner, objective)
+        fused = {"g_eps": m.epsilon_grad, "g_alpha": m.alpha_grad, "j_eps": m.j_epsilon, "j_alpha": m.j_alpha,
+                 "eps_new": m.epsilon, "nu": m.nu, "actor": m.actor, "actor_opt": m.actor_opt,
+                 "logp": m.aux["logp"]}
+        return fused, _reference(nets, inp, eps, alpha, inner, objective, EPS_LR)
+
+    with jax.enable_x64(True):
+        fused, ref = jax.device_get(numbers(inp, jnp.asarray(EPS), jnp.asarray(ALPHA)))
+    _assert_close(fused, ref)
+
+
+def _float64(tree):
+    return tmap(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
+
+
+@pytest.mark.parametrize("inner,objective", FUSED_CASES)
+def test_update_uses_fused_meta_gradients(inner, objective):
+    """End to end in float64: ``update``'s ε/α gradients and new state equal the two-pass reference."""
+    n, cap = 32, 64
+    with jax.enable_x64(True):
+        nets = sac.make_nets(NetConfig(hidden=(8,)), Spec(OBS, ACT))
+        hp = dict(msl.META_HPARAMS, actor_lr=0.05, nu_lr=0.5, nu0=1.0, epsilon0=EPS, alpha0=ALPHA,
+                  epsilon_lr=EPS_LR)
+        ks = jax.random.split(jax.random.PRNGKey(11), 7)
+        tr = {"obs": jax.random.normal(ks[0], (n, OBS), jnp.float64),
+              "action": jax.random.uniform(ks[1], (n, ACT), jnp.float64, -1, 1),
+              "reward": jax.random.normal(ks[2], (n,), jnp.float64),
+              "cost": (jax.random.uniform(ks[3], (n,)) < 0.3).astype(jnp.float64),
+              "next_obs": jax.random.normal(ks[4], (n, OBS), jnp.float64), "terminated": jnp.zeros((n,), jnp.float64),
+              "extras": {}}
+        example = tmap(lambda x: x[0], tr)
+        buffers = Buffers(ring_add(ring_init(example, cap), tr, 1.0 - tr["cost"]),
+                          ring_add(ring_init(example, cap), tr, tr["cost"]),
+                          ring_add(ring_init(example["obs"], cap), tr["obs"]))
+        state = _float64(msl.init_meta(nets, ks[5], Spec(OBS, ACT), hp, inner))
+
+        @jax.jit
+        def numbers(state, key):
+            new, metrics = msl.update(state, buffers, key, nets, BATCH, inner, objective)
+            # The reference: update's own sampling and critic step, then the two-pass meta-gradients.
+            k_batch, k_cost, k_critic, k_meta = jax.random.split(key, 4)
+            batch = ring_sample(buffers.main, k_batch, BATCH)
+            cost_batch = union_sample(buffers.main, buffers.safety, k_cost, BATCH)
+            st, _ = sac.train_critics(nets, state, batch, cost_batch, k_critic)
+            inp = msl.meta_inputs(st, batch["obs"], buffers, k_meta, BATCH)
+            ref = _reference(nets, inp, st.epsilon, jnp.exp(st.log_alpha), inner, objective, st.hp["epsilon_lr"])
+            fused = {"g_eps": metrics["epsilon_grad"], "g_alpha": metrics["alpha_grad"],
+                     "j_eps": metrics["j_epsilon"], "j_alpha": metrics["j_alpha"], "eps_new": new.epsilon,
+                     "nu": new.nu, "actor": new.actor, "actor_opt": new.actor_opt, "logp": -metrics["entropy"]}
+            return fused, ref
+
+        fused, ref = jax.device_get(numbers(state, ks[6]))
+    _assert_close(fused, ref)
 
 
 # --- a short training run --------------------------------------------------

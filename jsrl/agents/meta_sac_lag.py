@@ -21,7 +21,11 @@ One update, in the order of Algorithm 1 (lines 12-20):
    The updates are sequential (Eq. 3.4): ε' is the number computed in step 3,
    a constant of J_α, and ν' does not depend on α.
 
-Both meta-gradients are plain ``jax.grad`` through the inner step.
+Both meta-gradients are plain autodiff through the inner step.
+:func:`epsilon_objective` and :func:`alpha_objective` are the reference
+forms (J_ε of ε, J_α of α, each running the inner step itself);
+:func:`update` runs :func:`meta_step`, which linearises the inner step once
+and pulls both objectives' cotangents back through it (same numbers).
 
 Derivation choices (see ``tests/test_meta_sac_lag.py`` for the checks):
 
@@ -189,6 +193,55 @@ def alpha_objective(alpha, epsilon, epsilon_new, inp: MetaInputs, nets, inner="r
     return meta_objective_alpha(nets, out[0], nu_used, epsilon_new, inp.critics, inp.init_obs), out
 
 
+class MetaStep(NamedTuple):
+    """What one fused meta step returns (:func:`meta_step`)."""
+
+    actor: Any  # φ'
+    actor_opt: Any  # inner optimiser state after the step
+    nu: jax.Array  # ν'
+    aux: dict  # inner_step's aux (actor_loss, logp, qc_policy)
+    j_epsilon: jax.Array  # J_ε(π_φ')
+    epsilon_grad: jax.Array  # ∇_ε J_ε
+    epsilon: jax.Array  # ε' = ε + β_ε ∇_ε J_ε
+    j_alpha: jax.Array  # J_α(π_φ', ν', ε')
+    alpha_grad: jax.Array  # ∇_α J_α
+
+
+def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop", objective="linear",
+              nu_through_actor=False) -> MetaStep:
+    """Steps 2-4 with **one** forward pass of the inner step; what :func:`update` runs.
+
+    The inner step (ν', φ') is linearised once in (ε, α) by ``jax.vjp``; its
+    pullback is then applied to the cotangent of J_ε w.r.t. (φ', ν') — which
+    gives ∇_ε — and, after ε' is formed, to that of J_α (ε' a constant) — which
+    gives ∇_α. Same numbers, to round-off, as
+    ``jax.grad(epsilon_objective)`` and ``jax.grad(alpha_objective)`` (the
+    reference forms, each of which re-runs the inner step): the pullback of a
+    cotangent is its vector-Jacobian product, and ν' has no α path, so the
+    ν'-cotangent of J_α contributes to ∇_ε only (discarded) — exactly as in
+    ``alpha_objective``, where ν' is differentiated too.
+    """
+
+    def step(eps, a):
+        actor, opt, nu, aux = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, eps, a, inp.critics, inp.obs,
+                                         inp.key, inp.hp, inner, nu_through_actor=nu_through_actor)
+        return (actor, nu), (opt, aux)
+
+    (actor, nu), pullback, (actor_opt, aux) = jax.vjp(step, epsilon, alpha, has_aux=True)
+
+    j_eps, ct_eps = jax.value_and_grad(
+        lambda p, n: meta_objective_epsilon(nets, p, n, inp.critics, inp.meta_obs, inp.meta_key, objective),
+        argnums=(0, 1))(actor, nu)
+    g_eps = pullback(ct_eps)[0]
+    epsilon_new = epsilon + epsilon_lr * g_eps
+
+    j_alpha, ct_alpha = jax.value_and_grad(
+        lambda p, n: meta_objective_alpha(nets, p, n, epsilon_new, inp.critics, inp.init_obs),
+        argnums=(0, 1))(actor, nu)
+    g_alpha = pullback(ct_alpha)[1]
+    return MetaStep(actor, actor_opt, nu, aux, j_eps, g_eps, epsilon_new, j_alpha, g_alpha)
+
+
 def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_size: int) -> MetaInputs:
     k_inner, k_meta, k_meta_noise, k_init = jax.random.split(key, 4)
     return MetaInputs(
@@ -226,17 +279,14 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
     hp = state.hp
     alpha = jnp.exp(state.log_alpha)
 
-    (j_eps, (actor, actor_opt, nu, aux)), g_eps = jax.value_and_grad(epsilon_objective, has_aux=True)(
-        state.epsilon, alpha, inp, nets, inner, objective)
-    epsilon = state.epsilon + hp["epsilon_lr"] * g_eps
-    (j_alpha, _), g_alpha = jax.value_and_grad(alpha_objective, has_aux=True)(
-        alpha, state.epsilon, epsilon, inp, nets, inner)
-    alpha_new = clip_alpha(alpha + hp["alpha_lr"] * g_alpha, hp)
+    m = meta_step(state.epsilon, alpha, inp, nets, hp["epsilon_lr"], inner, objective)
+    alpha_new = clip_alpha(alpha + hp["alpha_lr"] * m.alpha_grad, hp)
 
-    state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu, epsilon=epsilon,
+    state = state.replace(actor=m.actor, actor_opt=m.actor_opt, nu=m.nu, epsilon=m.epsilon,
                           log_alpha=jnp.log(alpha_new))
-    metrics.update(actor_loss=aux["actor_loss"], entropy=-aux["logp"], qc_policy=aux["qc_policy"],
-                   j_epsilon=j_eps, j_alpha=j_alpha, epsilon_grad=g_eps, alpha_grad=g_alpha)
+    metrics.update(actor_loss=m.aux["actor_loss"], entropy=-m.aux["logp"], qc_policy=m.aux["qc_policy"],
+                   j_epsilon=m.j_epsilon, j_alpha=m.j_alpha, epsilon_grad=m.epsilon_grad,
+                   alpha_grad=m.alpha_grad)
     return sac.update_targets(state), metrics
 
 
