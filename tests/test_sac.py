@@ -8,7 +8,7 @@ import pytest
 from jsrl.agents import sac
 from jsrl.agents.base import Spec
 from jsrl.agents.networks import sample_tanh_gaussian
-from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step, dual_then_actor_loss, init_lagrangian
+from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step, init_lagrangian, lagrangian_actor_loss
 
 SPEC = Spec(3, 2)
 NET = sac.NetConfig(hidden=(8,), batch_size=4)
@@ -87,7 +87,7 @@ def test_actor_gradient_treats_the_updated_multiplier_as_a_constant(state_and_ne
     key = jax.random.PRNGKey(2)
     alpha = 0.3
     (_, (_, qc_mean, nu)), grads = jax.value_and_grad(
-        lambda p: dual_then_actor_loss(nets, p, state, obs, key, alpha), has_aux=True)(state.actor)
+        lambda p: lagrangian_actor_loss(nets, p, state, obs, key, alpha), has_aux=True)(state.actor)
     np.testing.assert_allclose(nu, max(0.0, float(state.nu) + float(state.hp["nu_lr"]) * (float(qc_mean) - float(state.epsilon))), rtol=1e-6)
 
     def fixed_nu_loss(p):
@@ -99,3 +99,19 @@ def test_actor_gradient_treats_the_updated_multiplier_as_a_constant(state_and_ne
     expected = jax.grad(fixed_nu_loss)(state.actor)
     for g, e in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(expected)):
         np.testing.assert_allclose(g, e, rtol=1e-5, atol=1e-7)
+
+
+def test_rcpo_ordering_steps_the_actor_with_the_old_multiplier(state_and_nets):
+    """RCPO-SACv2 (dual_first=False): same loss with ν instead of ν'; ν' still returned."""
+    state, nets = state_and_nets
+    obs = jax.random.normal(jax.random.PRNGKey(1), (6, 3))
+    key = jax.random.PRNGKey(2)
+    (loss_old, (_, _, nu_new)), g_old = jax.value_and_grad(
+        lambda p: lagrangian_actor_loss(nets, p, state, obs, key, 0.3, dual_first=False), has_aux=True)(state.actor)
+    (loss_new, (_, _, nu_new2)), _ = jax.value_and_grad(
+        lambda p: lagrangian_actor_loss(nets, p, state, obs, key, 0.3), has_aux=True)(state.actor)
+    assert float(nu_new) == float(nu_new2) != float(state.nu)
+    a, logp = sac.policy_sample(nets, state.actor, obs, key)
+    q = jnp.min(nets.critic.apply(state.critic, obs, a), 0)
+    qc = jnp.max(nets.critic.apply(state.cost_critic, obs, a), 0)
+    np.testing.assert_allclose(loss_old, jnp.mean(0.3 * logp - q + state.nu * (qc - state.epsilon)), rtol=1e-5)

@@ -24,9 +24,8 @@ import jax.numpy as jnp
 
 from jsrl.agents import sac
 from jsrl.agents.base import Agent, Routing, Spec
-from jsrl.agents.meta_sac_lag import (META_HPARAMS, alpha_objective, clip_alpha, init_meta,
-                                      meta_inputs, q_values, Critics)
-from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step, init_lagrangian
+from jsrl.agents.meta_sac_lag import META_HPARAMS, alpha_objective, clip_alpha, init_meta, meta_inputs
+from jsrl.agents.sac_lag import LAG_HPARAMS, make_lagrangian_agent
 from jsrl.train.replay import Buffers, ring_sample
 
 RCPO_HPARAMS = dict(LAG_HPARAMS)  # ε fixed, ν₀ per task (Table 3.2, RCPO column)
@@ -37,38 +36,11 @@ RCPO_META_HPARAMS = {
 }
 
 
-def rcpo_actor_loss(nets, actor, critics: Critics, obs, key, nu, alpha):
-    """E_B[α log π − Q̂], Q̂ = Q_r − ν Q_c (Eq. 2.40); aux = (log π, Q_c) batch means."""
-    a, logp = sac.policy_sample(nets, actor, obs, key)
-    q, qc = q_values(nets, critics, obs, a)
-    return jnp.mean(alpha * logp - (q - nu * qc)), (logp, jnp.mean(qc))
-
-
 def make_rcpo_sac(cfg: sac.NetConfig, spec: Spec) -> Agent:
-    nets = sac.make_nets(cfg, spec)
-    target_entropy = -float(spec.action_size)
-
-    def init(key, spec_, hp):
-        return init_lagrangian(nets, key, spec_, hp)
-
-    def update(state: sac.SACState, buffers: Buffers, key):
-        k_batch, k_critic, k_actor = jax.random.split(key, 3)
-        batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
-        state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
-        alpha = jnp.exp(state.log_alpha)
-        critics = Critics(state.critic, state.cost_critic)
-        actor, actor_opt, pi_loss, (logp, qc_now) = sac.adam_apply(
-            lambda p: rcpo_actor_loss(nets, p, critics, batch["obs"], k_actor, state.nu, alpha),
-            state.actor, state.actor_opt, state.hp["actor_lr"])
-        # Same noise as the actor loss: qc_now is E_B[Q_c] at the pre-step policy.
-        nu = dual_step(state.nu, qc_now, state.epsilon, state.hp["nu_lr"])
-        state = state.replace(actor=actor, actor_opt=actor_opt, nu=nu)
-        state, m_alpha = sac.train_temperature(state, logp, target_entropy)
-        metrics.update(m_alpha, actor_loss=pi_loss, entropy=-jnp.mean(logp), qc_policy=qc_now)
-        return sac.update_targets(state), metrics
-
-    return Agent("rcpo_sac", init, sac.make_act(nets), update, Routing(True), dict(RCPO_HPARAMS),
-                 sac.common_scalars)
+    """RCPO-SACv2: the actor steps on E_B[α log π − Q̂], Q̂ = Q_r − ν Q_c (Eq. 2.40), with
+    the old ν; then the dual step (Eq. 3.11) and the SACv2 temperature. With separate
+    critics this is SACv2-Lag with the dual step after the actor step."""
+    return make_lagrangian_agent(cfg, spec, "rcpo_sac", RCPO_HPARAMS, dual_first=False)
 
 
 def make_rcpo_meta_sac(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop") -> Agent:

@@ -42,22 +42,29 @@ def dual_step(nu, qc_mean, epsilon, nu_lr):
     return jnp.maximum(nu + nu_lr * (qc_mean - epsilon), 0.0)
 
 
-def dual_then_actor_loss(nets, actor_params, state: sac.SACState, obs, key, alpha):
-    """Steps 2-3 in one pass: ν' from Q_c at the current policy's actions, then the
-    Lagrangian with ν' (a constant for ∇_φ: plain dual ascent, not Eq. 3.12's
-    derivative through ν'). Evaluated at the current φ the actions and Q_c are
-    exactly those the dual step needs, so no second forward pass is spent on them.
-    Returns (loss, (logp, Q_c mean, ν'))."""
+def lagrangian_actor_loss(nets, actor_params, state: sac.SACState, obs, key, alpha, dual_first: bool = True):
+    """The negated Lagrangian E_B[α log π − Q_r + ν (Q_c − ε)] with ν a constant for ∇_φ.
+
+    ``dual_first`` (SACv2-Lag, Algorithm 1's order): ν is ν' = dual_step(Q_c at the
+    current φ), computed inside this pass — at the current φ its actions and Q_c
+    are exactly those the dual step needs, so no extra forward pass is spent.
+    ``dual_first=False`` (RCPO-SACv2): the actor steps with the old ν, i.e. on
+    Q̂ = Q_r − ν Q_c (Eq. 2.40; the ε term is constant in φ), and ν' is applied
+    afterwards. Plain dual ascent either way, not Eq. 3.12's derivative through ν'.
+    Returns (loss, (logp, Q_c mean, ν')).
+    """
     a, logp = sac.policy_sample(nets, actor_params, obs, key)
     q = jnp.min(nets.critic.apply(state.critic, obs, a), 0)
     qc = jnp.max(nets.critic.apply(state.cost_critic, obs, a), 0)
     qc_mean = jnp.mean(qc)
-    nu = dual_step(state.nu, jax.lax.stop_gradient(qc_mean), state.epsilon, state.hp["nu_lr"])
-    loss = jnp.mean(alpha * logp - q + nu * (qc - state.epsilon))
-    return loss, (logp, qc_mean, nu)
+    nu_new = dual_step(state.nu, jax.lax.stop_gradient(qc_mean), state.epsilon, state.hp["nu_lr"])
+    nu_actor = nu_new if dual_first else state.nu
+    loss = jnp.mean(alpha * logp - q + nu_actor * (qc - state.epsilon))
+    return loss, (logp, qc_mean, nu_new)
 
 
-def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
+def make_lagrangian_agent(cfg: sac.NetConfig, spec: Spec, name: str, hparams: dict, dual_first: bool) -> Agent:
+    """SAC with a Lagrange multiplier on E[Q_c] ≤ ε: SACv2-Lag or RCPO-SACv2 (``dual_first``)."""
     nets = sac.make_nets(cfg, spec)
     target_entropy = -float(spec.action_size)
 
@@ -68,10 +75,9 @@ def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
         k_batch, k_critic, k_actor = jax.random.split(key, 3)
         batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
         state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
-
         alpha = jnp.exp(state.log_alpha)
         actor, actor_opt, pi_loss, (logp, qc_now, nu) = sac.adam_apply(
-            lambda p: dual_then_actor_loss(nets, p, state, batch["obs"], k_actor, alpha),
+            lambda p: lagrangian_actor_loss(nets, p, state, batch["obs"], k_actor, alpha, dual_first),
             state.actor,
             state.actor_opt,
             state.hp["actor_lr"],
@@ -81,6 +87,8 @@ def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
         metrics.update(m_alpha, actor_loss=pi_loss, entropy=-jnp.mean(logp), qc_policy=qc_now)
         return sac.update_targets(state), metrics
 
-    return Agent(
-        "sac_lag", init, sac.make_act(nets), update, Routing(True), dict(LAG_HPARAMS), sac.common_scalars
-    )
+    return Agent(name, init, sac.make_act(nets), update, Routing(True), dict(hparams), sac.common_scalars)
+
+
+def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    return make_lagrangian_agent(cfg, spec, "sac_lag", LAG_HPARAMS, dual_first=True)
