@@ -99,3 +99,21 @@ def test_pure_train_matches_chunked_host_loop():
     np.testing.assert_allclose(metrics["episode_return"][-1], m["episode_return"], rtol=1e-5)
     np.testing.assert_allclose(
         jax.tree_util.tree_leaves(final.agent.actor)[0], jax.tree_util.tree_leaves(state.agent.actor)[0], rtol=1e-5)
+
+
+def test_several_envs_per_seed_and_several_updates_per_iteration():
+    env = make_env("point_hazard", episode_length=20)
+    agent = make_sac_lag(NetConfig(hidden=(8,), batch_size=8), Spec(env.observation_size, env.action_size))
+    cfg = LoopConfig(total_steps=300, num_envs=3, updates_per_iter=2, warmup_steps=150, buffer_size=400,
+                     chunk_steps=150, safety_buffer_size=300, initial_buffer_size=300, initial_fill=2)
+    trainer = make_train(env, agent, cfg)
+    hp = {k: jnp.asarray(v, jnp.float32) for k, v in agent.hparams.items()}
+    state = trainer.init(jax.random.PRNGKey(0), hp)
+    chunk = jax.jit(trainer.chunk)
+    state, m0 = chunk(state, 0)
+    actor0 = jax.tree_util.tree_leaves(state.agent.actor)[0]
+    state, m1 = chunk(state, cfg.chunk_iters)
+    assert int(state.buffers.main.size) == 300  # 3 envs x 100 iterations, every transition stored
+    assert float(m0["updates"]) == 0 and float(m1["updates"]) == cfg.chunk_iters  # warm-up: no update
+    assert float(state.agent.actor_opt.count) == 2 * cfg.chunk_iters  # 2 Adam steps per iteration
+    assert not np.allclose(actor0, jax.tree_util.tree_leaves(state.agent.actor)[0])
