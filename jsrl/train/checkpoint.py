@@ -37,7 +37,10 @@ class Checkpointer:
         self._mngr = _manager(directory, max_to_keep)
 
     def save(self, step: int, state, meta: dict) -> None:
-        leaves = {f"{i:05d}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))}
+        # Orbax refuses zero-size arrays (MJX states hold some, e.g. empty contact
+        # sets); they carry no data, so they are skipped and rebuilt from the template.
+        leaves = {f"{i:05d}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))
+                  if np.size(x) > 0}
         self._mngr.save(
             step,
             args=ocp.args.Composite(state=ocp.args.StandardSave(leaves), meta=ocp.args.JsonSave(meta)),
@@ -69,7 +72,8 @@ def restore(directory: str, template, step: int | None = None):
         if step is None:
             raise CheckpointError(f"no complete checkpoint in {directory}")
         leaves_t, treedef = jax.tree_util.tree_flatten(template)
-        abstract = {f"{i:05d}": jax.ShapeDtypeStruct(x.shape, x.dtype) for i, x in enumerate(leaves_t)}
+        abstract = {f"{i:05d}": jax.ShapeDtypeStruct(x.shape, x.dtype) for i, x in enumerate(leaves_t)
+                    if np.prod(x.shape) > 0}
         try:
             out = mngr.restore(
                 step,
@@ -78,10 +82,13 @@ def restore(directory: str, template, step: int | None = None):
         except Exception as e:  # orbax raises many types for damaged files
             raise CheckpointError(f"checkpoint {step} in {directory} is unreadable: {type(e).__name__}: {e}") from None
         stored = out["state"]
-        if len(stored) != len(leaves_t):
-            raise CheckpointError(f"checkpoint {step} has {len(stored)} arrays, expected {len(leaves_t)}")
+        if len(stored) != len(abstract):
+            raise CheckpointError(f"checkpoint {step} has {len(stored)} arrays, expected {len(abstract)}")
         leaves = []
         for i, t in enumerate(leaves_t):
+            if np.prod(t.shape) == 0:
+                leaves.append(np.zeros(t.shape, t.dtype))
+                continue
             x = np.asarray(stored[f"{i:05d}"])
             if x.shape != tuple(t.shape):
                 raise CheckpointError(f"checkpoint array {i} has shape {x.shape}, expected {tuple(t.shape)}")

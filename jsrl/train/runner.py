@@ -6,8 +6,9 @@ gets the same PRNG key under every sweep value (common random numbers), so a
 sweep compares values, not luck.
 
 Exit codes of :func:`run`: 0 done, 3 a loss became NaN/inf (the run stops
-before writing a checkpoint of the bad state), 130 interrupted (a checkpoint
-of the last completed chunk is written first).
+before writing a checkpoint of the bad state), 4 a checkpoint could not be
+written, 130 interrupted (a checkpoint of the last completed chunk is written
+first).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from jsrl.train.logging import MetricsWriter, Progress
 from jsrl.train.loop import make_train
 
 EXIT_NONFINITE = 3
+EXIT_CHECKPOINT = 4
 EXIT_INTERRUPTED = 130
 
 
@@ -193,7 +195,13 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
             progress.update(steps, metrics, eval_metrics)
             last_train = metrics
             if final or _crossed(prev, steps, cfg.options.checkpoint_every):
-                checkpointer.save(steps, sharding.unpad(state, n_runs), {"chunk": c + 1, "env_steps": steps})
+                try:
+                    checkpointer.save(steps, sharding.unpad(state, n_runs), {"chunk": c + 1, "env_steps": steps})
+                except Exception as e:  # disk full, permissions, orbax refusing a leaf...
+                    stream.write(f"\nerror: could not write the checkpoint at {steps:,} env steps to "
+                                 f"{ckpt_dir}: {type(e).__name__}: {e}\n")
+                    status = EXIT_CHECKPOINT
+                    break
     except KeyboardInterrupt:
         done = c * loop.chunk_steps
         if c > start_chunk or resume:
