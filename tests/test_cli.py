@@ -78,28 +78,38 @@ def _final_rows(run_dir):
     return [{k: r.get(k) for k in keep} for r in rows if r["env_steps"] == last], rows
 
 
-def test_run_directory_and_exact_resume_after_sigkill(tmp_path):
-    full, killed = tmp_path / "full", tmp_path / "killed"
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    full = tmp_path_factory.mktemp("full") / "run"
     p = _cli(*SMALL, "--out", str(full))
     out, err = p.communicate(timeout=600)
     assert p.returncode == 0, err
+    return full, err
+
+
+def _wait_for_checkpoint(p, run_dir, at_least):
+    deadline = time.time() + 600
+    while time.time() < deadline and p.poll() is None:
+        names = os.listdir(run_dir / "checkpoints") if (run_dir / "checkpoints").exists() else []
+        if any(d.isdigit() and int(d) >= at_least for d in names):
+            return
+        time.sleep(0.02)
+
+
+def test_run_directory_contents(full_run):
+    full, err = full_run
     for name in ("config.json", "metrics.csv", "metrics.jsonl", "summary.json", "tb", "checkpoints"):
         assert (full / name).exists(), name
     summary = json.loads((full / "summary.json").read_text())
     assert len(summary["runs"]) == 2 and "all" in summary["aggregate"]
     assert "steps/s" in err and "ETA" in err
 
-    # Same run, killed with SIGKILL once it has checkpointed past the middle, then resumed.
+
+def test_exact_resume_after_sigkill(full_run, tmp_path):
+    full, _ = full_run
+    killed = tmp_path / "killed"
     p = _cli(*SMALL, "--out", str(killed))
-    deadline = time.time() + 600
-    while time.time() < deadline:
-        names = os.listdir(killed / "checkpoints") if (killed / "checkpoints").exists() else []
-        steps = [int(d) for d in names if d.isdigit()]
-        if steps and max(steps) >= 1000:
-            break
-        if p.poll() is not None:
-            break
-        time.sleep(0.02)
+    _wait_for_checkpoint(p, killed, 1000)
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert not (killed / "summary.json").exists(), "the run finished before it could be killed"
@@ -111,6 +121,23 @@ def test_run_directory_and_exact_resume_after_sigkill(tmp_path):
     final_killed, rows_killed = _final_rows(killed)
     assert final_full == final_killed
     assert len(rows_full) == len(rows_killed)  # rows past the checkpoint were dropped, then rewritten
+
+
+def test_sigterm_stops_at_a_chunk_boundary_with_a_checkpoint(full_run, tmp_path):
+    full, _ = full_run
+    stopped = tmp_path / "stopped"
+    p = _cli(*SMALL, "--out", str(stopped))
+    _wait_for_checkpoint(p, stopped, 600)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 130, err
+    assert "stopped: checkpoint at" in err
+    steps = json.loads(open(stopped / "metrics.jsonl").readlines()[-1])["env_steps"]
+    assert str(steps) in os.listdir(stopped / "checkpoints")  # the last logged chunk is checkpointed
+    r = _cli("--resume", str(stopped))
+    out, err = r.communicate(timeout=600)
+    assert r.returncode == 0, err
+    assert _final_rows(full)[0] == _final_rows(stopped)[0]
 
 
 def test_nonfinite_loss_stops_with_a_message_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):

@@ -7,8 +7,8 @@ sweep compares values, not luck.
 
 Exit codes of :func:`run`: 0 done, 3 a loss became NaN/inf (the run stops
 before writing a checkpoint of the bad state), 4 a checkpoint could not be
-written, 130 interrupted (a checkpoint of the last completed chunk is written
-first).
+written, 130 stopped by SIGINT/SIGTERM (the chunk in flight is finished,
+logged and checkpointed first; a second Ctrl-C aborts at once).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import datetime
 import json
 import math
 import os
+import signal
 import sys
 import time
 
@@ -163,6 +164,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     compile_s = None
     status = 0
     c = start_chunk
+    stop = _GracefulStop(stream)
     try:
         for c in range(start_chunk, loop.num_chunks):
             t_chunk = time.time()
@@ -194,7 +196,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
             writer.write(steps, {**metrics, **(eval_metrics or {})}, extra)
             progress.update(steps, metrics, eval_metrics)
             last_train = metrics
-            if final or _crossed(prev, steps, cfg.options.checkpoint_every):
+            if final or stop.requested or _crossed(prev, steps, cfg.options.checkpoint_every):
                 try:
                     checkpointer.save(steps, sharding.unpad(state, n_runs), {"chunk": c + 1, "env_steps": steps})
                 except Exception as e:  # disk full, permissions, orbax refusing a leaf...
@@ -202,13 +204,18 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
                                  f"{ckpt_dir}: {type(e).__name__}: {e}\n")
                     status = EXIT_CHECKPOINT
                     break
-    except KeyboardInterrupt:
-        done = c * loop.chunk_steps
-        if c > start_chunk or resume:
-            checkpointer.save(done, sharding.unpad(state, n_runs), {"chunk": c, "env_steps": done})
-        stream.write(f"\ninterrupted: checkpoint at {done:,} env steps in {ckpt_dir}; continue with --resume {run_dir}\n")
+            if stop.requested and not final:
+                stream.write(f"\nstopped: checkpoint at {steps:,} env steps in {ckpt_dir}; "
+                             f"continue with --resume {run_dir}\n")
+                status = EXIT_INTERRUPTED
+                break
+    except KeyboardInterrupt:  # a second Ctrl-C: abort now; the state in flight was donated
+        last = ckpt.latest_step(ckpt_dir)
+        where = f"the last checkpoint is at {last:,} env steps" if last is not None else "no checkpoint was written"
+        stream.write(f"\naborted during chunk {c}; {where} ({ckpt_dir})\n")
         status = EXIT_INTERRUPTED
     finally:
+        stop.restore()
         progress.close()
         writer.close()
         checkpointer.close()
@@ -226,6 +233,33 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
                          f"eval violation rate {v['mean']:.3f} ± {v['std']:.3f} over {r['n']} seeds\n")
         stream.write(f"run directory: {run_dir}\n")
     return status
+
+
+class _GracefulStop:
+    """SIGINT/SIGTERM ask the loop to stop at the next chunk boundary (after logging and a
+    checkpoint); a second SIGINT aborts at once. The chunk in flight owns the donated
+    train state, so stopping mid-chunk could not checkpoint it."""
+
+    def __init__(self, stream):
+        self.requested = False
+        self._stream = stream
+        self._old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave signals alone
+                pass
+
+    def _handle(self, signum, frame):
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+        self._stream.write("\nstop requested: finishing this chunk, then writing a checkpoint "
+                           "(Ctrl-C again to abort)\n")
+
+    def restore(self):
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
 
 
 def load_run_config(run_dir: str) -> RunConfig:
