@@ -28,6 +28,7 @@ from jsrl.envs.core import SafeEnv
 from jsrl.envs.toy import PointHazard
 from jsrl.train.loop import LoopConfig, make_train
 from jsrl.train.replay import Buffers, ring_add, ring_init, ring_sample, union_sample
+from helpers import train_single_run
 
 tmap = jax.tree_util.tree_map
 OBS, ACT, BATCH = 3, 2, 8
@@ -328,12 +329,7 @@ def run():
     agent = ALGOS["meta_sac_lag"][0](NetConfig(hidden=(16,), batch_size=16), Spec(env.observation_size, env.action_size))
     trainer = make_train(env, agent, LOOP)
     hp = {k: jnp.asarray(FAST.get(k, v), jnp.float32) for k, v in agent.hparams.items()}
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
-    chunk = jax.jit(trainer.chunk)
-    history = []
-    for c in range(LOOP.num_chunks):
-        state, m = chunk(state, c * LOOP.chunk_iters)
-        history.append(jax.device_get(m))
+    state, history = train_single_run(trainer, jax.random.PRNGKey(0), hp)
     return {"state": state, "history": history, "hp": hp}
 
 

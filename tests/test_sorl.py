@@ -27,6 +27,7 @@ from jsrl.config import ALGOS
 from jsrl.envs import make_env
 from jsrl.train.loop import LoopConfig, make_train
 from jsrl.train.replay import Buffers, ring_add, ring_init
+from helpers import train_single_run
 
 tmap = jax.tree_util.tree_map
 leaves = jax.tree_util.tree_leaves
@@ -273,12 +274,7 @@ def run(request):
     trainer = make_train(env, agent, LOOP)
     hp = _hp(agent, **{k: v for k, v in FAST.items() if k in agent.hparams and not (k == "delta" and
                                                                                       request.param == "asorl")})
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
-    chunk = jax.jit(trainer.chunk)
-    history = []
-    for c in range(LOOP.num_chunks):
-        state, m = chunk(state, c * LOOP.chunk_iters)
-        history.append(jax.device_get(m))
+    state, history = train_single_run(trainer, jax.random.PRNGKey(0), hp)
     return {"algo": request.param, "state": state, "history": history, "hp": hp}
 
 

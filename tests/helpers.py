@@ -1,0 +1,14 @@
+"""Helpers shared by test modules (importable because pytest puts tests/ on sys.path)."""
+
+import jax
+
+
+def train_single_run(trainer, key, hp):
+    """Init one run and call its jitted chunk for the whole run: (final state, per-chunk metrics)."""
+    state = jax.jit(trainer.init)(key, hp)
+    chunk = jax.jit(trainer.chunk)
+    history = []
+    for c in range(trainer.cfg.num_chunks):
+        state, m = chunk(state, c * trainer.cfg.chunk_iters)
+        history.append(jax.device_get(m))
+    return state, history
