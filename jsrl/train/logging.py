@@ -139,9 +139,12 @@ class Progress:
         self.tty = self.stream.isatty()
 
     def update(self, env_steps: int, metrics: dict, eval_metrics: dict | None = None) -> str:
-        elapsed = time.time() - self.t0
-        done = env_steps - self.start_steps
-        sps = done / elapsed if elapsed > 0 else float("nan")
+        """steps/s and ETA come from the latest chunk: warm-up chunks (no updates) and the
+        first one (compile) are much faster or slower than the rest, so an average misleads."""
+        now = time.time()
+        last_t, last_steps = getattr(self, "_last", (self.t0, self.start_steps))
+        self._last = (now, env_steps)
+        sps = (env_steps - last_steps) / (now - last_t) if now > last_t else float("nan")
         eta = (self.total - env_steps) / sps if sps > 0 else float("inf")
         parts = [
             f"[{self.label}] {env_steps:,}/{self.total:,} steps ({100 * env_steps / self.total:.0f}%)",
