@@ -170,7 +170,3 @@ class Progress:
         if self.tty:
             self.stream.write("\n")
             self.stream.flush()
-
-    def steps_per_second(self, env_steps: int) -> float:
-        elapsed = time.time() - self.t0
-        return (env_steps - self.start_steps) / elapsed if elapsed > 0 else float("nan")
