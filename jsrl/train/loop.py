@@ -191,14 +191,18 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         predicate is unbatched, so this is a real branch, not a select."""
         return jax.lax.cond(jnp.any(ts.env.done > 0), jax.vmap(reset_one), lambda s, k: s, ts, k_reset)
 
+    def zero_update_metrics(agent_state, buffers, key):
+        """Zeros shaped like ``agent.update``'s metrics (traced only, never run)."""
+        shapes = jax.eval_shape(lambda: agent.update(agent_state, buffers, key)[1])
+        return tmap(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+
     def update_block(agent_state, buffers, key):
         def one(carry, k):
             s, _ = carry
             s, m = agent.update(s, buffers, k)
             return (s, m), None
 
-        metrics0 = jax.eval_shape(lambda: agent.update(agent_state, buffers, key)[1])
-        metrics0 = tmap(lambda x: jnp.zeros(x.shape, x.dtype), metrics0)
+        metrics0 = zero_update_metrics(agent_state, buffers, key)
         (agent_state, metrics), _ = jax.lax.scan(
             one, (agent_state, metrics0), jax.random.split(key, cfg.updates_per_iter)
         )
@@ -214,8 +218,7 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
 
         def skip(args):
             agent_state, buffers, k = args
-            m = jax.eval_shape(lambda: update_block(agent_state, buffers, k)[1])
-            return agent_state, tmap(lambda x: jnp.zeros(x.shape, x.dtype), m), jnp.zeros(())
+            return agent_state, zero_update_metrics(agent_state, buffers, k), jnp.zeros(())
 
         # t is unbatched: under vmap over runs this stays a branch (warm-up skips the update).
         agent_state, metrics, updated = jax.lax.cond(
@@ -255,12 +258,12 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
     def chunk_many(ts: TrainState, t0):
         """One chunk of every run; ``ts`` has a leading run axis (what the CLI jits)."""
         one = tmap(lambda x: x[0], ts)
-        m_shape = jax.eval_shape(lambda: agent.update(one.agent, one.buffers, one.key)[1])
+        m_zero = zero_update_metrics(one.agent, one.buffers, one.key)
         runs = jax.tree_util.tree_leaves(ts)[0].shape[0]
         zero = jnp.zeros((runs,))
         sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
         sums["updates"] = zero
-        sums["update_metrics"] = tmap(lambda x: jnp.zeros((runs,) + x.shape, x.dtype), m_shape)
+        sums["update_metrics"] = tmap(lambda x: jnp.broadcast_to(x, (runs,) + x.shape), m_zero)
         (ts, sums), _ = jax.lax.scan(
             iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll
         )
@@ -274,12 +277,12 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
     def evaluate(ts: TrainState, key):
         """Deterministic-policy return and violation rate over ``eval_episodes`` episodes."""
         k_reset, _ = jax.random.split(key)
-        state0 = v_reset_eval(jax.random.split(k_reset, cfg.eval_episodes))
+        state0 = v_reset(jax.random.split(k_reset, cfg.eval_episodes))
 
         def step(carry, _):
             state, alive, ret, violated, length = carry
             action, _ = agent.act(ts.agent, state.obs, key, True)
-            nxt = v_step_eval(state, action)
+            nxt = v_step(state, action)
             # where, not a product: a finished episode keeps being stepped and its
             # physics may go non-finite, which must not leak into the sums.
             ret = ret + jnp.where(alive > 0, nxt.reward, 0.0)
@@ -297,8 +300,6 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             "eval_violation_rate": jnp.mean(violated),
             "eval_length": jnp.mean(length),
         }
-
-    v_reset_eval, v_step_eval = v_reset, v_step
 
     def train(key, hp):
         ts = init(key, hp)
