@@ -14,13 +14,13 @@ python -c "import jax; print(jax.__version__, jax.devices())" | tee -a $OUT/gpu.
 T="python benchmarks/throughput.py --env walker_velocity --backend mjx --steps 3000 --chunk-steps 1000"
 log() { grep -v -i warn | tee -a $OUT/probe_log.txt; }
 echo "== A $(date +%T)" | tee -a $OUT/probe_log.txt
-timeout 170 $T --algo sac,sac_lag --seeds 1 --brax-sac --out $OUT/A_brax_ratio.json 2>&1 | log
+timeout 150 $T --algo sac,sac_lag --seeds 1 --brax-sac --out $OUT/A_brax_ratio.json 2>&1 | log
 echo "== B $(date +%T)" | tee -a $OUT/probe_log.txt
-timeout 110 $T --algo sac_lag,meta_sac_lag --seeds 8 --out $OUT/B_meta_cost.json 2>&1 | log
+timeout 100 $T --algo sac_lag,meta_sac_lag --seeds 8 --out $OUT/B_meta_cost.json 2>&1 | log
 echo "== C $(date +%T)" | tee -a $OUT/probe_log.txt
-timeout 60 $T --algo sac_lag --seeds 8 --num-envs 4 --out $OUT/C_envs4.json 2>&1 | log
-timeout 60 $T --algo sac_lag --seeds 8 --num-envs 16 --out $OUT/C_envs16.json 2>&1 | log
-timeout 60 $T --algo sac_lag --seeds 8 --backend positional --out $OUT/C_positional.json 2>&1 | log
+timeout 50 $T --algo sac_lag --seeds 8 --num-envs 4 --out $OUT/C_envs4.json 2>&1 | log
+timeout 50 $T --algo sac_lag --seeds 8 --num-envs 16 --out $OUT/C_envs16.json 2>&1 | log
+timeout 50 $T --algo sac_lag --seeds 8 --backend positional --out $OUT/C_positional.json 2>&1 | log
 echo "== D $(date +%T)" | tee -a $OUT/probe_log.txt
 for k in 1 2 3 4 5 6; do
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.12 timeout 120 python benchmarks/throughput.py --env walker_velocity --backend mjx \
