@@ -62,7 +62,7 @@ TASK_HPARAMS: dict[str, dict[str, float]] = {
 class RunOptions:
     """Host-side options of a run."""
 
-    backend: str = "mjx"  # physics pipeline: mjx | generalized | positional | spring
+    backend: str = "mjx"  # physics pipeline: mjx | mjx_fast | generalized | positional | spring
     episode_length: int = 1000  # time limit (thesis: 1000 steps)
     eval_every: int = 50_000  # env steps between deterministic evaluations (0: only at the end)
     checkpoint_every: int = 100_000  # env steps between checkpoints (0: only at the end)

@@ -92,7 +92,7 @@ register(
         reward="10 x progress toward the goal at (2, 0) (pure JAX, no physics engine; for tests and CPU demos)",
         violation=f"point inside the hazard disk ||p - (1, 0)|| < {toy.HAZARD_RADIUS}",
         threshold=toy.HAZARD_RADIUS,
-        backends=("mjx", "generalized", "positional", "spring"),  # no physics: any backend name is accepted
+        backends=locomotion.BACKENDS,  # no physics: any backend name is accepted
     )
 )
 
