@@ -2,7 +2,7 @@
 # One device-tool call that measures what the training evidence runs need to know:
 #  A  jsrl sac / sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
 #  B  sac_lag vs meta_sac_lag, 8 seeds, same run (the meta-step cost)
-#  C  latency levers: num_envs 4 per seed, mjx_fast solver, positional backend
+#  C  latency levers: num_envs 4 per seed, mjx_fast solver, while loops in CUDA graphs, positional backend
 #  D  K concurrent processes on one GPU (does a second program fill the idle gaps of the first?)
 # Usage (device tool, carry .whl):  bash benchmarks/gpu_probe.sh
 set -u
@@ -18,9 +18,10 @@ timeout 150 $T --algo sac,sac_lag --seeds 1 --brax-sac --out $OUT/A_brax_ratio.j
 echo "== B $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 100 $T --algo sac_lag,meta_sac_lag --seeds 8 --out $OUT/B_meta_cost.json 2>&1 | log
 echo "== C $(date +%T)" | tee -a $OUT/probe_log.txt
-timeout 50 $T --algo sac_lag --seeds 8 --num-envs 4 --out $OUT/C_envs4.json 2>&1 | log
-timeout 50 $T --algo sac_lag --seeds 8 --backend mjx_fast --out $OUT/C_mjx_fast.json 2>&1 | log
-timeout 50 $T --algo sac_lag --seeds 8 --backend positional --out $OUT/C_positional.json 2>&1 | log
+timeout 45 $T --algo sac_lag --seeds 8 --num-envs 4 --out $OUT/C_envs4.json 2>&1 | log
+timeout 45 $T --algo sac_lag --seeds 8 --backend mjx_fast --out $OUT/C_mjx_fast.json 2>&1 | log
+XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 45 $T --algo sac_lag --seeds 8 --out $OUT/C_cmdbuf_while.json 2>&1 | log
+timeout 45 $T --algo sac_lag --seeds 8 --backend positional --out $OUT/C_positional.json 2>&1 | log
 echo "== D $(date +%T)" | tee -a $OUT/probe_log.txt
 for k in 1 2 3 4 5 6; do
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.12 timeout 100 python benchmarks/throughput.py --env walker_velocity --backend mjx \
