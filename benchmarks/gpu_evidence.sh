@@ -14,7 +14,7 @@ export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $#, 3))")
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/gpu.txt
 root=/tmp/runs; mkdir -p $root
 pack() {
-  (cd $root && tar czf /tmp/runs.tmp.tar.gz --exclude=checkpoints --exclude='events*' */ 2>/dev/null) \
+  (cd $root && tar czf /tmp/runs.tmp.tar.gz --exclude=checkpoints --exclude=tb */ 2>/dev/null) \
     && mv /tmp/runs.tmp.tar.gz $OUT/runs.tar.gz
 }
 pids=()
@@ -29,7 +29,7 @@ done
 (while sleep 30; do pack; done) &
 packer=$!
 for i in "${!pids[@]}"; do
-  wait "${pids[$i]}"; echo "$(date +%T) exit $? ${@:$((i + 1)):1}" | tee -a $OUT/evidence_log.txt
+  wait "${pids[$i]}"; rc=$?; echo "$(date +%T) exit $rc ${@:$((i + 1)):1}" | tee -a $OUT/evidence_log.txt
 done
 kill $packer; pack
 for d in $root/*/; do echo "== $d"; tail -c 600 $d/stderr.txt; echo; done >> $OUT/evidence_log.txt
