@@ -2,8 +2,7 @@
 # One device-tool call that measures what the training evidence runs need to know:
 #  A  jsrl sac / sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
 #  B  sac_lag vs meta_sac_lag, 8 seeds, same run (the meta-step cost)
-#  C  latency levers: num_envs 4 per seed, mjx_fast solver, while loops in CUDA graphs
-#  D  K concurrent processes on one GPU (does a second program fill the idle gaps of the first?)
+#  C  latency levers: the mjx_fast solver, while loops and conditionals in CUDA graphs
 # Everything is printed to $OUT/probe_log.txt (the device returns at most 8 files).
 # Usage (device tool, carry .whl):  bash benchmarks/gpu_probe.sh
 set -u
@@ -19,18 +18,6 @@ timeout 150 $T --algo sac,sac_lag --seeds 1 --brax-sac --out /tmp/A_brax_ratio.j
 echo "== B $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 100 $T --algo sac_lag,meta_sac_lag --seeds 8 --out /tmp/B_meta_cost.json 2>&1 | log
 echo "== C $(date +%T)" | tee -a $OUT/probe_log.txt
-timeout 60 $T --algo sac_lag --seeds 8 --num-envs 4 --out /tmp/C_envs4.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --out /tmp/C_mjx_fast.json 2>&1 | log
 XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 60 $T --algo sac_lag --seeds 8 --out /tmp/C_cmdbuf_while.json 2>&1 | log
-echo "== D $(date +%T)" | tee -a $OUT/probe_log.txt
-for k in 1 2 3 4; do
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.12 timeout 120 python benchmarks/throughput.py --env walker_velocity --backend mjx \
-    --algo sac_lag --seeds 8 --num-envs 4 --steps 8000 --chunk-steps 1000 --out /tmp/D_conc_$k.json > /tmp/d_$k.txt 2>&1 &
-done
-wait
-python - <<'PY' | tee -a $OUT/probe_log.txt
-import glob, json, os
-for f in sorted(glob.glob("/tmp/D_conc_*.json")):
-    print(f, [ (r["ms_per_iter"], r["steps_per_s_per_seed"]) for r in json.load(open(f))["results"]])
-PY
 echo "== end $(date +%T)" | tee -a $OUT/probe_log.txt
