@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Unpack one gpu_side_by_side.sh call's runs.tar.gz into DEST and draw its tables and figures.
+#   bash experiments/collect_gpu.sh FILES_AT DEST
+# FILES_AT: the folder the device tool copied $OUT to (runs.tar.gz, gpu.txt, evidence_log.txt).
+set -euo pipefail
+src=$1 dest=$2
+mkdir -p "$dest"
+tar xzf "$src/runs.tar.gz" -C "$dest"
+cp "$src"/gpu.txt "$src"/evidence_log.txt "$dest"/ 2>/dev/null || true
+d=$dest
+meta=(); cmp=()
+for a in sac_lag rcpo_sac rcpo_meta_sac meta_sac_lag meta_sac_lag_nl; do [[ -d $d/$a/run ]] && meta+=("$d/$a/run"); done
+for a in sorl asorl sac_c sac_lag; do [[ -d $d/$a/run ]] && cmp+=("$d/$a/run"); done
+all=("${meta[@]}" "${cmp[@]:0:3}")
+python -m jsrl.table "${all[@]}" --out "$d/table.md"
+[[ ${#meta[@]} -gt 0 ]] && python -m jsrl.plot "${meta[@]}" --layout fig3_3 --out "$d/fig3_3.png"
+[[ ${#cmp[@]} -gt 0 ]] && python -m jsrl.plot "${cmp[@]}" --layout fig4_5 --out "$d/fig4_5.png"
+if [[ -d $d/sorl_delta/run ]]; then
+  python -m jsrl.table "$d/sorl_delta/run" --out "$d/table_delta.md"
+  python -m jsrl.plot "$d/sorl_delta/run" --layout fig4_2 --out "$d/fig4_2.png"
+fi
+echo "== $d: table.md, fig*.png"
