@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # One device-tool call that measures what the training evidence runs need to know:
-#  A  jsrl sac / sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
+# Phases run in order of importance; whatever the 10-minute limit cuts is the least needed.
+#  A  jsrl sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
 #  B  sac_lag vs meta_sac_lag, 8 seeds, same run (the meta-step cost)
 #  C  latency levers: the mjx_fast solver, while loops and conditionals in CUDA graphs,
+#     brax's generalized and positional pipelines (fixed-iteration solvers: no host round trips),
 #     16 envs per seed with 4 updates per iteration
 #  D  three copies of that last program at once (do side-by-side runs share one GPU well?),
 #     then under MPS if the image has it
@@ -15,15 +17,17 @@ export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0  # D reuses C's compile
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/gpu.txt
 python -c "import jax; print(jax.__version__, jax.devices())" | tee -a $OUT/gpu.txt
-T="python benchmarks/throughput.py --env walker_velocity --backend mjx --steps 3000 --chunk-steps 1000"
+T="python benchmarks/throughput.py --env walker_velocity --backend mjx --steps 2000 --chunk-steps 1000"
 log() { grep -v -i warn | tee -a $OUT/probe_log.txt; }
 echo "== A $(date +%T)" | tee -a $OUT/probe_log.txt
-timeout 150 $T --algo sac,sac_lag --seeds 1 --brax-sac --out /tmp/A_brax_ratio.json 2>&1 | log
+timeout 150 $T --algo sac_lag --seeds 1 --brax-sac --out /tmp/A_brax_ratio.json 2>&1 | log
 echo "== B $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 100 $T --algo sac_lag,meta_sac_lag --seeds 8 --out /tmp/B_meta_cost.json 2>&1 | log
 echo "== C $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --out /tmp/C_mjx_fast.json 2>&1 | log
 XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 60 $T --algo sac_lag --seeds 8 --out /tmp/C_cmdbuf_while.json 2>&1 | log
+timeout 60 $T --algo sac_lag --seeds 8 --backend generalized --out /tmp/C_generalized.json 2>&1 | log
+timeout 60 $T --algo sac_lag --seeds 8 --backend positional --out /tmp/C_positional.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --num-envs 16 --updates 4 --steps 24000 --chunk-steps 4000 --out /tmp/C_e16u4.json 2>&1 | log
 echo "== D $(date +%T)" | tee -a $OUT/probe_log.txt
 for k in 1 2 3; do
