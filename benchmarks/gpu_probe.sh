@@ -6,8 +6,6 @@
 #  C  latency levers: the mjx_fast solver, while loops and conditionals in CUDA graphs,
 #     brax's generalized and positional pipelines (fixed-iteration solvers: no host round trips),
 #     16 envs per seed with 4 updates per iteration
-#  D  three copies of that last program at once (do side-by-side runs share one GPU well?),
-#     then under MPS if the image has it
 # Everything is printed to $OUT/probe_log.txt (the device returns at most 8 files).
 # Usage (device tool, carry .whl):  bash benchmarks/gpu_probe.sh
 set -u
@@ -29,26 +27,4 @@ XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 60 $T --al
 timeout 60 $T --algo sac_lag --seeds 8 --backend generalized --out /tmp/C_generalized.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --backend positional --out /tmp/C_positional.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --num-envs 16 --updates 4 --steps 24000 --chunk-steps 4000 --out /tmp/C_e16u4.json 2>&1 | log
-echo "== D $(date +%T)" | tee -a $OUT/probe_log.txt
-for k in 1 2 3; do
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.25 timeout 100 $T --algo sac_lag --seeds 8 --num-envs 16 --updates 4 \
-    --steps 24000 --chunk-steps 4000 --out /tmp/D_conc_$k.json > /tmp/d_$k.txt 2>&1 &
-done
-wait
-grep -h '"impl"' /tmp/d_*.txt | sed 's/^/D concurrent: /' | log
-if command -v nvidia-cuda-mps-control >/dev/null; then  # the same three under MPS (kernels of all three at once)
-  echo "== D-MPS $(date +%T)" | tee -a $OUT/probe_log.txt
-  export CUDA_MPS_PIPE_DIRECTORY=/tmp/mps CUDA_MPS_LOG_DIRECTORY=/tmp/mpslog; mkdir -p /tmp/mps /tmp/mpslog
-  nvidia-cuda-mps-control -d 2>&1 | log
-  for k in 1 2 3; do
-    XLA_PYTHON_CLIENT_MEM_FRACTION=0.25 timeout 80 $T --algo sac_lag --seeds 8 --num-envs 16 --updates 4 \
-      --steps 24000 --chunk-steps 4000 --out /tmp/M_conc_$k.json > /tmp/m_$k.txt 2>&1 &
-  done
-  wait
-  grep -h '"impl"' /tmp/m_*.txt | sed 's/^/D-MPS concurrent: /' | log
-  tail -n 3 /tmp/m_1.txt | log
-  echo quit | nvidia-cuda-mps-control
-else
-  echo "no nvidia-cuda-mps-control" | log
-fi
 echo "== end $(date +%T)" | tee -a $OUT/probe_log.txt
