@@ -3,7 +3,7 @@
 # Phases run in order of importance; whatever the 10-minute limit cuts is the least needed.
 #  A  jsrl sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
 #  B  sac_lag vs meta_sac_lag, 8 seeds, same run (the meta-step cost)
-#  C  latency levers: the mjx_fast solver, while loops and conditionals in CUDA graphs,
+#  C  latency levers: the mjx_fast solver (with and without branchless=true), while loops and conditionals in CUDA graphs,
 #     brax's generalized and positional pipelines (fixed-iteration solvers: no host round trips),
 #     16 envs per seed with 4 updates per iteration
 # Everything is printed to $OUT/probe_log.txt (the device returns at most 8 files).
@@ -23,6 +23,7 @@ echo "== B $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 100 $T --algo sac_lag,meta_sac_lag --seeds 8 --out /tmp/B_meta_cost.json 2>&1 | log
 echo "== C $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --out /tmp/C_mjx_fast.json 2>&1 | log
+timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --set branchless=true --out /tmp/C_mjx_fast_branchless.json 2>&1 | log
 XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 60 $T --algo sac_lag --seeds 8 --out /tmp/C_cmdbuf_while.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --backend generalized --out /tmp/C_generalized.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --backend positional --out /tmp/C_positional.json 2>&1 | log

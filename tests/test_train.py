@@ -117,3 +117,35 @@ def test_several_envs_per_seed_and_several_updates_per_iteration():
     assert float(m0["updates"]) == 0 and float(m1["updates"]) == cfg.chunk_iters  # warm-up: no update
     assert float(state.agent.actor_opt.count) == 2 * cfg.chunk_iters  # 2 Adam steps per iteration
     assert not np.allclose(actor0, jax.tree_util.tree_leaves(state.agent.actor)[0])
+
+
+@pytest.mark.parametrize("variant", [{"branchless": True}, {"unroll": 2}])
+def test_branchless_and_unrolled_loops_give_the_same_run(variant):
+    """``branchless`` (select instead of cond for reset and warm-up) and ``unroll`` change how
+    the loop is compiled, never what it computes: same final parameters and metrics, with the
+    warm-up ending inside a chunk and episodes ending on many iterations."""
+    import dataclasses
+
+    env = make_env("point_hazard", episode_length=7)
+    agent = make_sac_lag(NetConfig(hidden=(8,), batch_size=8), Spec(env.observation_size, env.action_size))
+    base = LoopConfig(total_steps=200, num_envs=2, warmup_steps=60, buffer_size=400, chunk_steps=100,
+                      safety_buffer_size=100, initial_buffer_size=100, initial_fill=2, eval_episodes=1)
+    hp = {k: jnp.asarray(v, jnp.float32) for k, v in agent.hparams.items()}
+    out = []
+    for cfg in (base, dataclasses.replace(base, **variant)):
+        trainer = make_train(env, agent, cfg)
+        state = trainer.init(jax.random.PRNGKey(5), hp)
+        chunk = jax.jit(trainer.chunk)
+        ms = []
+        for c in range(cfg.num_chunks):
+            state, m = chunk(state, c * cfg.chunk_iters)
+            ms.append(m)
+        out.append((state, ms))
+    (s0, m0), (s1, m1) = out
+    assert float(m0[0]["updates"]) == 20 and float(m0[1]["updates"]) == 50  # warm-up ends mid-chunk 1
+    assert float(m0[0]["episodes"]) > 5  # resets happen on many iterations
+    for a, b in zip(jax.tree_util.tree_leaves(s0.agent), jax.tree_util.tree_leaves(s1.agent)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    for a, b in zip(m0, m1):
+        for k in ("episode_return", "violations", "updates", "critic_loss"):
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6)

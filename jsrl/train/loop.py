@@ -10,7 +10,11 @@ all IO between chunks.
 The global iteration counter ``t`` is an *unbatched* argument of the chunk, so
 inside ``vmap`` over runs the warm-up test ``lax.cond(t >= warm-up, ...)``
 stays a real branch: warm-up iterations skip the update instead of computing
-and discarding it.
+and discarding it. Likewise the auto-reset is a branch taken only when some
+episode ended. On a GPU each such ``cond`` reads its predicate back to the
+host once per iteration; ``branchless=True`` computes a reset and an update on
+every iteration and selects, trading that round trip for the extra work. Both
+give the same results.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ class LoopConfig:
     chunk_steps: int = 10_000  # env steps per compiled chunk (IO happens between chunks)
     eval_episodes: int = 5  # deterministic-policy episodes per evaluation
     unroll: int = 1  # iterations unrolled per scan step (fewer loop trips on GPU; same results)
+    branchless: bool = False  # select, not lax.cond, for auto-reset and warm-up (same results; see below)
 
     def validate(self) -> None:
         for name in ("total_steps", "num_envs", "updates_per_iter", "chunk_steps", "buffer_size",
@@ -189,6 +194,8 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         """All runs at once (leading run axis): a reset costs about half an MJX step, so it
         is computed only on iterations where some episode of some run ended. The
         predicate is unbatched, so this is a real branch, not a select."""
+        if cfg.branchless:  # reset_one only replaces finished envs (a select), so no branch is needed
+            return jax.vmap(reset_one)(ts, k_reset)
         return jax.lax.cond(jnp.any(ts.env.done > 0), jax.vmap(reset_one), lambda s, k: s, ts, k_reset)
 
     def zero_update_metrics(agent_state, buffers, key):
@@ -220,6 +227,11 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             agent_state, buffers, k = args
             return agent_state, zero_update_metrics(agent_state, buffers, k), jnp.zeros(())
 
+        if cfg.branchless:
+            new = do_update((ts.agent, ts.buffers, k_upd))
+            old = skip((ts.agent, ts.buffers, k_upd))
+            agent_state, metrics, updated = tmap(lambda a, b: jnp.where(t >= warmup_iters, a, b), new, old)
+            return ts._replace(agent=agent_state, key=key), metrics, updated
         # t is unbatched: under vmap over runs this stays a branch (warm-up skips the update).
         agent_state, metrics, updated = jax.lax.cond(
             t >= warmup_iters, do_update, skip, (ts.agent, ts.buffers, k_upd)
