@@ -3,6 +3,8 @@
 # Phases run in order of importance; whatever the 10-minute limit cuts is the least needed.
 #  A  jsrl sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
 #  B  sac_lag vs meta_sac_lag, 8 seeds, same run (the meta-step cost)
+#  C  (continued below R)
+#  R  the main job, short: python -m jsrl.run --algo sac_lag --env walker_velocity --seeds 8 (sharded path)
 #  C  latency levers: the mjx_fast solver (with and without branchless=true), while loops and conditionals in CUDA graphs,
 #     brax's generalized and positional pipelines (fixed-iteration solvers: no host round trips),
 #     16 envs per seed with 4 updates per iteration
@@ -23,8 +25,12 @@ echo "== B $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 100 $T --algo sac_lag,meta_sac_lag --seeds 8 --out /tmp/B_meta_cost.json 2>&1 | log
 echo "== C $(date +%T)" | tee -a $OUT/probe_log.txt
 timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --out /tmp/C_mjx_fast.json 2>&1 | log
-timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --set branchless=true --out /tmp/C_mjx_fast_branchless.json 2>&1 | log
 XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 60 $T --algo sac_lag --seeds 8 --out /tmp/C_cmdbuf_while.json 2>&1 | log
+echo "== R $(date +%T)" | tee -a $OUT/probe_log.txt  # the main job (sharded path, 1 GPU), short
+timeout 100 python -m jsrl.run --algo sac_lag --env walker_velocity --seeds 8 --steps 4000 --set chunk_steps=2000 \
+  --set warmup_steps=1000 --set eval_episodes=2 --out /tmp/r1 > /tmp/r1.txt 2>&1; echo "jsrl.run exit $?" | log
+tr '\r' '\n' < /tmp/r1.txt | grep -v -i warn | tail -n 6 | log; cp /tmp/r1/summary.json $OUT/ 2>/dev/null
+timeout 60 $T --algo sac_lag --seeds 8 --backend mjx_fast --set branchless=true --out /tmp/C_mjx_fast_branchless.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --backend generalized --out /tmp/C_generalized.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --backend positional --out /tmp/C_positional.json 2>&1 | log
 timeout 60 $T --algo sac_lag --seeds 8 --num-envs 16 --updates 4 --steps 24000 --chunk-steps 4000 --out /tmp/C_e16u4.json 2>&1 | log
