@@ -3,11 +3,10 @@
 # Phases run in order of importance; whatever the 10-minute limit cuts is the least needed.
 #  A  jsrl sac_lag (1 seed) against Brax SAC at identical settings (thesis setting: 1 env, 1 update/step)
 #  B  sac_lag vs meta_sac_lag, 8 seeds, same run (the meta-step cost)
-#  C  (continued below R)
+#  C  latency levers, 8 seeds: the mjx_fast solver; while loops and conditionals in CUDA graphs;
+#     then (after R) mjx_fast with branchless=true; brax's generalized and positional pipelines
+#     (fixed-iteration solvers: no host round trips); 16 envs per seed with 4 updates per iteration
 #  R  the main job, short: python -m jsrl.run --algo sac_lag --env walker_velocity --seeds 8 (sharded path)
-#  C  latency levers: the mjx_fast solver (with and without branchless=true), while loops and conditionals in CUDA graphs,
-#     brax's generalized and positional pipelines (fixed-iteration solvers: no host round trips),
-#     16 envs per seed with 4 updates per iteration
 # Everything is printed to $OUT/probe_log.txt (the device returns at most 8 files).
 # Usage (device tool, carry .whl):  bash benchmarks/gpu_probe.sh
 set -u
