@@ -62,18 +62,11 @@ def env_step_counts(env_name: str, backend: str, batch: int) -> dict:
 
 
 def iteration_counts(algo: str, env_name: str, backend: str, seeds: int) -> dict:
-    from jsrl.agents.base import Spec
-    from jsrl.config import ALGOS, build_config
-    from jsrl.train.loop import make_train
-    from jsrl.train.runner import batched_hparams, build_env, run_table
+    from jsrl.config import build_config
+    from jsrl.train.runner import build_trainer
 
     cfg = build_config(algo, env_name, seeds, ["chunk_steps=1", "buffer_size=1000"], total_steps=1, backend=backend)
-    env = build_env(env_name, backend, cfg.options.episode_length)
-    agent = ALGOS[algo][0](cfg.net, Spec(env.observation_size, env.action_size))
-    trainer = make_train(env, agent, cfg.loop)
-    runs = run_table(cfg)
-    hp = batched_hparams(cfg, runs)
-    keys = jax.random.split(jax.random.PRNGKey(0), len(runs))
+    trainer, _, hp, keys = build_trainer(cfg)
     state = jax.eval_shape(jax.vmap(trainer.init), keys, hp)
     jaxpr = jax.make_jaxpr(trainer.chunk_many)(state, 0)  # one chunk of one iteration
     return dict(count(jaxpr.jaxpr))

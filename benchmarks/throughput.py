@@ -30,10 +30,8 @@ def device_name() -> str:
 
 
 def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
-    from jsrl.agents.base import Spec
-    from jsrl.config import ALGOS, build_config
-    from jsrl.train.runner import batched_hparams, build_env, run_table
-    from jsrl.train.loop import make_train
+    from jsrl.config import build_config
+    from jsrl.train.runner import build_trainer
 
     cfg = build_config(
         algo, env_name, seeds,
@@ -41,12 +39,7 @@ def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, up
          f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}", *sets],
         total_steps=steps, num_envs=num_envs, backend=backend,
     )
-    env = build_env(env_name, backend, cfg.options.episode_length)
-    agent = ALGOS[algo][0](cfg.net, Spec(env.observation_size, env.action_size))
-    trainer = make_train(env, agent, cfg.loop)
-    runs = run_table(cfg)
-    hp = batched_hparams(cfg, runs)
-    keys = jax.random.split(jax.random.PRNGKey(0), len(runs))
+    trainer, _, hp, keys = build_trainer(cfg)
     state = jax.jit(jax.vmap(trainer.init))(keys, hp)
     chunk = jax.jit(trainer.chunk_many, donate_argnums=0)
     t = time.time()

@@ -65,6 +65,21 @@ def batched_hparams(cfg: RunConfig, runs: list[dict]) -> dict:
     return {k: jnp.asarray(v) for k, v in hp.items()}
 
 
+
+def build_trainer(cfg: RunConfig):
+    """The pieces every consumer of a RunConfig needs: ``(trainer, runs, hp, keys)``.
+
+    ``runs`` is :func:`run_table`, ``hp`` the run-batched hyperparameters and
+    ``keys`` one PRNG key per run, from its seed.
+    """
+    env = build_env(cfg.env, cfg.options.backend, cfg.options.episode_length)
+    agent = ALGOS[cfg.algo][0](cfg.net, Spec(env.observation_size, env.action_size))
+    trainer = make_train(env, agent, cfg.loop)
+    runs = run_table(cfg)
+    hp = batched_hparams(cfg, runs)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+    return trainer, runs, hp, keys
+
 def default_run_dir(cfg: RunConfig) -> str:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     return os.path.join("runs", cfg.env, cfg.algo, stamp)
@@ -127,12 +142,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         f.write(dump(cfg))
-    env = build_env(cfg.env, cfg.options.backend, cfg.options.episode_length)
-    agent = ALGOS[cfg.algo][0](cfg.net, Spec(env.observation_size, env.action_size))
-    trainer = make_train(env, agent, cfg.loop)
-    runs = run_table(cfg)
-    hp = batched_hparams(cfg, runs)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+    trainer, runs, hp, keys = build_trainer(cfg)
     n_runs = len(runs)
     n_padded = sharding.padded_count(n_runs, placement.size)
     keys_dev = placement.put(sharding.pad(keys, n_padded))
