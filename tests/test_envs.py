@@ -122,9 +122,10 @@ def test_mjx_fast_sets_the_one_iteration_newton_solver_on_every_task():
     import mujoco
 
     for name in NAMES:
-        default, fast = make_env(name, "mjx").task.sys.opt, make_env(name, "mjx_fast").task.sys.opt
+        default, fast_task = make_env(name, "mjx").task.sys.opt, make_env(name, "mjx_fast").task
+        fast = fast_task.sys.opt
         assert (fast.solver, fast.iterations, fast.ls_iterations) == (mujoco.mjtSolver.mjSOL_NEWTON, 1, 4)
-        assert make_env(name, "mjx_fast").task.backend == "mjx"
+        assert fast_task.backend == "mjx"
         if not loco.SPECS[name].mjx_newton_1iter:  # walker/hopper/cheetah keep their XML's solver on plain mjx
             assert default.iterations > 1
 

@@ -92,7 +92,8 @@ BACKENDS = ("mjx", "mjx_fast", "generalized", "positional", "spring")
 """``mjx_fast`` is MJX with the fast solver setting (Newton, 1 iteration, 4
 line-search steps) on every task: fewer solver while-loop iterations per step,
 which is what per-step latency on a GPU is made of. It changes the contact
-solution slightly, so it is an option, never the default."""
+solution (on contact steps by tens of percent of a step's change; see
+``benchmarks/solver_agreement.py``), so it is an option, never the default."""
 
 HEAD_CONTACT_TOLERANCE = 0.005
 """Head–floor clearance (m) below which cheetah_noflip charges a contact."""

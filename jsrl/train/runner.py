@@ -65,7 +65,6 @@ def batched_hparams(cfg: RunConfig, runs: list[dict]) -> dict:
     return {k: jnp.asarray(v) for k, v in hp.items()}
 
 
-
 def build_trainer(cfg: RunConfig):
     """The pieces every consumer of a RunConfig needs: ``(trainer, runs, hp, keys)``.
 
@@ -79,6 +78,7 @@ def build_trainer(cfg: RunConfig):
     hp = batched_hparams(cfg, runs)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
     return trainer, runs, hp, keys
+
 
 def default_run_dir(cfg: RunConfig) -> str:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
