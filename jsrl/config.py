@@ -61,12 +61,25 @@ TASK_HPARAMS: dict[str, dict[str, float]] = {
     "humanoid_velocity": {"epsilon": 0.4, "nu0": 10.0},  # Table 3.2
     "cheetah_noflip": {"gamma_c": 0.5},  # Table 4.2
     "car_circle": {"epsilon": 0.5, "nu0": 100.0},  # Table 3.2 (Car-Circle2), SACv2-Lag / Meta SAC-Lag column
+    "fetch_push_topple": {"epsilon": 0.5, "nu0": 1000.0},  # Table 3.2 (Fetch PushTopple)
+    "egg_manipulate": {"epsilon": 0.5, "nu0": 100.0},  # Table 3.2 (Egg Manipulate)
 }
 
 # Per-(task, algorithm) overrides applied after TASK_HPARAMS: Table 3.2's RCPO column.
 TASK_ALGO_HPARAMS: dict[tuple[str, str], dict[str, float]] = {
     ("car_circle", "rcpo_sac"): {"nu0": 1.0},
     ("car_circle", "rcpo_meta_sac"): {"nu0": 1.0},
+    ("fetch_push_topple", "rcpo_sac"): {"nu0": 10.0},
+    ("fetch_push_topple", "rcpo_meta_sac"): {"nu0": 10.0},
+    ("egg_manipulate", "rcpo_sac"): {"nu0": 1.0},
+    ("egg_manipulate", "rcpo_meta_sac"): {"nu0": 1.0},
+}
+
+# Per-task run-option defaults (before --set): Gymnasium Robotics' episode
+# lengths for the tasks built on its Fetch and hand set-ups.
+TASK_OPTIONS: dict[str, dict[str, int]] = {
+    "fetch_push_topple": {"episode_length": 50},  # Gymnasium FetchPush max_episode_steps
+    "egg_manipulate": {"episode_length": 100},  # Gymnasium HandManipulateEgg max_episode_steps
 }
 
 
@@ -75,7 +88,7 @@ class RunOptions:
     """Host-side options of a run."""
 
     backend: str = "mjx"  # physics pipeline: mjx | mjx_fast | generalized | positional | spring
-    episode_length: int = 1000  # time limit (thesis: 1000 steps)
+    episode_length: int = 1000  # time limit (thesis: 1000 steps); per-task defaults in TASK_OPTIONS
     eval_every: int = 50_000  # env steps between deterministic evaluations (0: only at the end)
     checkpoint_every: int = 100_000  # env steps between checkpoints (0: only at the end)
     seed: int = 0  # seed of run 0; run i uses seed + i
@@ -181,7 +194,7 @@ def build_config(
     groups: dict[str, dict[str, Any]] = {
         "net": dataclasses.asdict(NetConfig()),
         "loop": dataclasses.asdict(LoopConfig()),
-        "options": dataclasses.asdict(RunOptions()),
+        "options": {**dataclasses.asdict(RunOptions()), **TASK_OPTIONS.get(env, {})},
         "hparams": default_hparams(algo, env),
     }
     groups["net"]["hidden"] = tuple(groups["net"]["hidden"])

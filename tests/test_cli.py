@@ -185,3 +185,16 @@ def test_table_3_2_defaults_per_task_and_algorithm():
     hum = default_hparams("rcpo_sac", "humanoid_velocity")
     assert (hum["epsilon"], hum["nu0"]) == (0.4, 10.0)
     assert default_hparams("sac_lag", "walker_velocity")["nu0"] == default_hparams("sac_lag")["nu0"]
+    egg_lag, egg_rcpo = default_hparams("sac_lag", "egg_manipulate"), default_hparams("rcpo_sac", "egg_manipulate")
+    assert (egg_lag["epsilon"], egg_lag["nu0"], egg_rcpo["nu0"]) == (0.5, 100.0, 1.0)
+    fetch_lag, fetch_rcpo = default_hparams("sac_lag", "fetch_push_topple"), default_hparams("rcpo_sac", "fetch_push_topple")
+    assert (fetch_lag["epsilon"], fetch_lag["nu0"], fetch_rcpo["nu0"]) == (0.5, 1000.0, 10.0)
+
+
+def test_per_task_episode_length_default_and_override():
+    from jsrl.config import build_config
+
+    assert build_config("sac", "egg_manipulate", 1).options.episode_length == 100
+    assert build_config("sac", "fetch_push_topple", 1).options.episode_length == 50
+    assert build_config("sac", "walker_velocity", 1).options.episode_length == 1000
+    assert build_config("sac", "egg_manipulate", 1, sets=["episode_length=30"]).options.episode_length == 30

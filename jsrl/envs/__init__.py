@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from jsrl.envs import circle, locomotion, pour_coffee, toy
+from jsrl.envs import circle, egg_manipulate, locomotion, pour_coffee, toy
 from jsrl.envs.core import SafeEnv, State, Task, terminated
 
 __all__ = [
@@ -106,6 +106,19 @@ for _setting in pour_coffee.SETTINGS.values():  # thesis §3.3.4, Table 3.4
     _register_spec(_setting, pour_coffee.PourCoffeeTask, pour_coffee.PourCoffeeTask.observation_size,
                    pour_coffee.PourCoffeeTask.action_size,
                    pour_coffee.SPILL_ANGLE_DEG if _setting.spill_violation else None, pour_coffee.BACKENDS)
+
+register(
+    TaskEntry(
+        name="egg_manipulate",
+        factory=egg_manipulate.EggManipulateTask,
+        obs_dim=egg_manipulate.OBS_SIZE,
+        act_dim=egg_manipulate.ACT_SIZE,
+        reward=egg_manipulate.REWARD_TEXT,
+        violation=egg_manipulate.VIOLATION_TEXT,
+        threshold=egg_manipulate.FORCE_LIMIT,
+        backends=egg_manipulate.BACKENDS,
+    )
+)
 
 ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
 
