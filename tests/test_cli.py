@@ -195,6 +195,8 @@ def test_per_task_episode_length_default_and_override():
     from jsrl.config import build_config
 
     assert build_config("sac", "egg_manipulate", 1).options.episode_length == 100
-    assert build_config("sac", "fetch_push_topple", 1).options.episode_length == 50
+    from jsrl.envs import push_topple
+
+    assert build_config("sac", "fetch_push_topple", 1).options.episode_length == push_topple.EPISODE_LENGTH == 50
     assert build_config("sac", "walker_velocity", 1).options.episode_length == 1000
     assert build_config("sac", "egg_manipulate", 1, sets=["episode_length=30"]).options.episode_length == 30

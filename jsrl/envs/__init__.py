@@ -2,8 +2,8 @@
 
 Each task module contributes :class:`TaskEntry` rows through
 :func:`register`; ``ENV_NAMES`` and ``TASK_TABLE`` (what the README and
-``--help`` print) are derived from the registry. A later module (circle.py,
-manipulation.py, ...) registers its tasks by adding one loop below.
+``--help`` print) are derived from the registry. A later module registers
+its tasks by adding a ``register``/``_register_spec`` call below.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from jsrl.envs import circle, egg_manipulate, locomotion, pour_coffee, toy
+from jsrl.envs import circle, egg_manipulate, locomotion, pour_coffee, push_topple, toy
 from jsrl.envs.core import SafeEnv, State, Task, terminated
 
 __all__ = [
@@ -117,6 +117,19 @@ register(
         violation=egg_manipulate.VIOLATION_TEXT,
         threshold=egg_manipulate.FORCE_LIMIT,
         backends=egg_manipulate.BACKENDS,
+    )
+)
+
+register(
+    TaskEntry(
+        name="fetch_push_topple",
+        factory=push_topple.PushToppleTask,
+        obs_dim=push_topple.OBS_SIZE,
+        act_dim=push_topple.ACT_SIZE,
+        reward=push_topple.REWARD_TEXT,
+        violation=push_topple.VIOLATION_TEXT,
+        threshold=push_topple.TILT_LIMIT_DEG,
+        backends=push_topple.BACKENDS,
     )
 )
 
