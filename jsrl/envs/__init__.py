@@ -107,31 +107,25 @@ for _setting in pour_coffee.SETTINGS.values():  # thesis §3.3.4, Table 3.4
                    pour_coffee.PourCoffeeTask.action_size,
                    pour_coffee.SPILL_ANGLE_DEG if _setting.spill_violation else None, pour_coffee.BACKENDS)
 
-register(
-    TaskEntry(
-        name="egg_manipulate",
-        factory=egg_manipulate.EggManipulateTask,
-        obs_dim=egg_manipulate.OBS_SIZE,
-        act_dim=egg_manipulate.ACT_SIZE,
-        reward=egg_manipulate.REWARD_TEXT,
-        violation=egg_manipulate.VIOLATION_TEXT,
-        threshold=egg_manipulate.FORCE_LIMIT,
-        backends=egg_manipulate.BACKENDS,
+def _register_module(name: str, module, factory: Callable[[str], Task], threshold: float) -> None:
+    """Register a task module that exports OBS_SIZE, ACT_SIZE, REWARD_TEXT, VIOLATION_TEXT and BACKENDS."""
+    register(
+        TaskEntry(
+            name=name,
+            factory=factory,
+            obs_dim=module.OBS_SIZE,
+            act_dim=module.ACT_SIZE,
+            reward=module.REWARD_TEXT,
+            violation=module.VIOLATION_TEXT,
+            threshold=threshold,
+            backends=module.BACKENDS,
+        )
     )
-)
 
-register(
-    TaskEntry(
-        name="fetch_push_topple",
-        factory=push_topple.PushToppleTask,
-        obs_dim=push_topple.OBS_SIZE,
-        act_dim=push_topple.ACT_SIZE,
-        reward=push_topple.REWARD_TEXT,
-        violation=push_topple.VIOLATION_TEXT,
-        threshold=push_topple.TILT_LIMIT_DEG,
-        backends=push_topple.BACKENDS,
-    )
-)
+
+# Manipulation (thesis Table 3.1).
+_register_module("egg_manipulate", egg_manipulate, egg_manipulate.EggManipulateTask, egg_manipulate.FORCE_LIMIT)
+_register_module("fetch_push_topple", push_topple, push_topple.PushToppleTask, push_topple.TILT_LIMIT_DEG)
 
 ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
 
