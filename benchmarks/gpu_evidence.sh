@@ -12,7 +12,9 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $#, 3))")
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/gpu.txt
-root=/tmp/runs; mkdir -p $root
+# A fresh folder per call: a warm machine keeps /tmp between calls, and a run directory
+# that already holds a run is refused (and would be packed again).
+root=$(mktemp -d /tmp/runs.XXXX)
 pack() {
   (cd $root && tar czf /tmp/runs.tmp.tar.gz --exclude=checkpoints --exclude=tb */ 2>/dev/null) \
     && mv /tmp/runs.tmp.tar.gz $OUT/runs.tar.gz

@@ -49,6 +49,13 @@ def test_bad_input_is_one_line_and_exit_2(capsys, argv, fragment):
     assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], err
 
 
+def test_out_directory_holding_a_run_is_refused(tmp_path, capsys):
+    (tmp_path / "metrics.csv").write_text("run,seed,env_steps\n")
+    code, err = _err(capsys, ["--algo", "sac_lag", "--env", "point_hazard", "--out", str(tmp_path)])
+    assert code == 2 and len(err) == 1 and "already holds a run" in err[0] and "--resume" in err[0], err
+    assert (tmp_path / "metrics.csv").read_text() == "run,seed,env_steps\n"  # untouched
+
+
 def test_corrupt_resume_directory(tmp_path, capsys):
     (tmp_path / "config.json").write_text("{not json")
     code, err = _err(capsys, ["--resume", str(tmp_path)])

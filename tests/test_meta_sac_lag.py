@@ -365,6 +365,8 @@ def test_registry_names_the_variants():
         agent = ALGOS[algo][0](NetConfig(hidden=(4,)), Spec(OBS, ACT))
         assert agent.name == algo and all(isinstance(v, float) for v in agent.hparams.values())
     assert ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).routing.main_keeps_violations is False
+    keep = ALGOS["meta_sac_lag_keep"][0](NetConfig(), Spec(1, 1))
+    assert keep.routing.main_keeps_violations is True and keep.hparams == ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).hparams
 
 
 # The Meta SAC-Lag variants differ from the trained agent only in static

@@ -291,8 +291,14 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
 
 
 def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
-                      objective: str = "linear", name: str = "meta_sac_lag") -> Agent:
-    """Meta SAC-Lag; ``inner`` and ``objective`` are static (one registry name each)."""
+                      objective: str = "linear", name: str = "meta_sac_lag",
+                      main_keeps_violations: bool = False) -> Agent:
+    """Meta SAC-Lag; ``inner``, ``objective`` and the routing are static (one registry name each).
+
+    ``main_keeps_violations=True`` (``meta_sac_lag_keep``, not in the thesis)
+    also stores violating transitions in D, so the reward critic sees that a
+    violation ends the episode; Algorithm 1 (lines 8-11) keeps them out of D.
+    """
     if inner not in INNER_OPTIMIZERS:
         raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
     nets = sac.make_nets(cfg, spec)
@@ -303,13 +309,18 @@ def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
     def agent_update(state: sac.SACState, buffers: Buffers, key):
         return update(state, buffers, key, nets, cfg.batch_size, inner, objective)
 
-    return Agent(name, init, sac.make_act(nets), agent_update, Routing(main_keeps_violations=False),
+    return Agent(name, init, sac.make_act(nets), agent_update, Routing(main_keeps_violations=main_keeps_violations),
                  dict(META_HPARAMS), sac.common_scalars)
 
 
 def make_meta_sac_lag_sgd(cfg: sac.NetConfig, spec: Spec) -> Agent:
     """Meta SAC-Lag with plain SGD inner steps (the setting of §3.3.3's closed forms)."""
     return make_meta_sac_lag(cfg, spec, inner="sgd", name="meta_sac_lag_sgd")
+
+
+def make_meta_sac_lag_keep(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """Meta SAC-Lag whose D also keeps violating transitions (jsrl's variant, not the thesis')."""
+    return make_meta_sac_lag(cfg, spec, name="meta_sac_lag_keep", main_keeps_violations=True)
 
 
 def make_meta_sac_lag_nl(cfg: sac.NetConfig, spec: Spec) -> Agent:

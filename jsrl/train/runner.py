@@ -139,6 +139,10 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     except ValueError as e:
         raise ConfigError(str(e)) from None
     run_dir = run_dir or default_run_dir(cfg)
+    if not resume and any(os.path.exists(os.path.join(run_dir, f)) for f in ("metrics.csv", "checkpoints")):
+        # A new run would append its metrics to the old run's files.
+        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir}, "
+                          "or choose another --out")
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         f.write(dump(cfg))
