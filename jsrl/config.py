@@ -65,6 +65,7 @@ TASK_HPARAMS: dict[str, dict[str, float]] = {
     "car_circle": {"epsilon": 0.5, "nu0": 100.0},  # Table 3.2 (Car-Circle2), SACv2-Lag / Meta SAC-Lag column
     "fetch_push_topple": {"epsilon": 0.5, "nu0": 1000.0},  # Table 3.2 (Fetch PushTopple)
     "egg_manipulate": {"epsilon": 0.5, "nu0": 100.0},  # Table 3.2 (Egg Manipulate)
+    "franka_close_drawer": {"epsilon": 0.6, "nu0": 10.0},  # Table 3.2 (Franka DrawerClose; RCPO nu0 also 10)
 }
 
 # Per-(task, algorithm) overrides applied after TASK_HPARAMS: Table 3.2's RCPO column.
@@ -78,10 +79,11 @@ TASK_ALGO_HPARAMS: dict[tuple[str, str], dict[str, float]] = {
 }
 
 # Per-task run-option defaults (before --set): Gymnasium Robotics' episode
-# lengths for the tasks built on its Fetch and hand set-ups.
+# lengths for the tasks built on its Fetch and hand set-ups, and jsrl's for the drawer.
 TASK_OPTIONS: dict[str, dict[str, int]] = {
     "fetch_push_topple": {"episode_length": 50},  # Gymnasium FetchPush max_episode_steps
     "egg_manipulate": {"episode_length": 100},  # Gymnasium HandManipulateEgg max_episode_steps
+    "franka_close_drawer": {"episode_length": 300},  # jsrl's (jsrl.envs.franka_drawer.EPISODE_LENGTH)
 }
 
 

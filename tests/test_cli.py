@@ -196,6 +196,8 @@ def test_table_3_2_defaults_per_task_and_algorithm():
     assert (egg_lag["epsilon"], egg_lag["nu0"], egg_rcpo["nu0"]) == (0.5, 100.0, 1.0)
     fetch_lag, fetch_rcpo = default_hparams("sac_lag", "fetch_push_topple"), default_hparams("rcpo_sac", "fetch_push_topple")
     assert (fetch_lag["epsilon"], fetch_lag["nu0"], fetch_rcpo["nu0"]) == (0.5, 1000.0, 10.0)
+    drawer = default_hparams("rcpo_sac", "franka_close_drawer")
+    assert (drawer["epsilon"], drawer["nu0"]) == (0.6, 10.0)
 
 
 def test_per_task_episode_length_default_and_override():
@@ -205,5 +207,8 @@ def test_per_task_episode_length_default_and_override():
     from jsrl.envs import push_topple
 
     assert build_config("sac", "fetch_push_topple", 1).options.episode_length == push_topple.EPISODE_LENGTH == 50
+    from jsrl.envs import franka_drawer
+
+    assert build_config("sac", "franka_close_drawer", 1).options.episode_length == franka_drawer.EPISODE_LENGTH
     assert build_config("sac", "walker_velocity", 1).options.episode_length == 1000
     assert build_config("sac", "egg_manipulate", 1, sets=["episode_length=30"]).options.episode_length == 30

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from jsrl.envs import circle, egg_manipulate, locomotion, pour_coffee, push_topple, toy
+from jsrl.envs import circle, egg_manipulate, franka_drawer, locomotion, pour_coffee, push_topple, toy
 from jsrl.envs.core import SafeEnv, State, Task, terminated
 
 __all__ = [
@@ -126,6 +126,8 @@ def _register_module(name: str, module, factory: Callable[[str], Task], threshol
 # Manipulation (thesis Table 3.1).
 _register_module("egg_manipulate", egg_manipulate, egg_manipulate.EggManipulateTask, egg_manipulate.FORCE_LIMIT)
 _register_module("fetch_push_topple", push_topple, push_topple.PushToppleTask, push_topple.TILT_LIMIT_DEG)
+# Obstacle avoidance with a mobile manipulator (no scalar threshold: a forbidden floor region).
+_register_module("franka_close_drawer", franka_drawer, franka_drawer.FrankaCloseDrawerTask, None)
 
 ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
 
