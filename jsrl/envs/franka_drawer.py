@@ -162,6 +162,8 @@ from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, sensor, smooth, solver
 from mujoco.mjx._src import forward as mjx_forward
 
+from jsrl.envs.rotations import quat_mul, quat_rotate, quat_to_mat
+
 __all__ = [
     "ACT_SIZE", "ACTION_SCALE", "BACKENDS", "BASE_HALF_EXTENTS", "BodyTree", "CLOSED_BONUS", "CLOSED_OPENING",
     "EPISODE_LENGTH", "FrankaCloseDrawerTask", "OBS_SIZE", "READY_Q", "REGION_X", "REGION_Y",
@@ -282,30 +284,6 @@ def drawer_reward(opening, handle_distance) -> jax.Array:
 # compiler does not blow up (module docstring, "Physics step").
 
 
-def _quat_mul(a, b):
-    w1, x1, y1, z1 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    w2, x2, y2, z2 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return jnp.stack([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ], axis=-1)
-
-
-def _quat_to_mat(q):
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
-
-
-def _rotate_by_quat(v, q):
-    return jnp.einsum("...ij,...j->...i", _quat_to_mat(q), v)
-
-
 class BodyTree:
     """The model's static body/joint structure (numpy), read once from the MjModel."""
 
@@ -337,18 +315,18 @@ def kinematics(m, d, tree: BodyTree):
     anchors, axes = [None] * len(tree.jnt_type), [None] * len(tree.jnt_type)
     for b in range(1, tree.nbody):
         p = int(tree.parent[b])
-        pos = xpos[p] + _rotate_by_quat(m.body_pos[b], xquat[p])
-        quat = _quat_mul(xquat[p], m.body_quat[b])
+        pos = xpos[p] + quat_rotate(m.body_pos[b], xquat[p])
+        quat = quat_mul(xquat[p], m.body_quat[b])
         for j in tree.joints[b]:
-            anchor = _rotate_by_quat(m.jnt_pos[j], quat) + pos
-            axis = _rotate_by_quat(m.jnt_axis[j], quat)
+            anchor = quat_rotate(m.jnt_pos[j], quat) + pos
+            axis = quat_rotate(m.jnt_axis[j], quat)
             anchors[j], axes[j] = anchor, axis
             a = int(tree.qposadr[j])
             delta = d.qpos[a] - m.qpos0[a]
             if tree.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
                 local = jnp.concatenate([jnp.cos(delta / 2)[None], jnp.sin(delta / 2) * m.jnt_axis[j]])
-                quat = _quat_mul(quat, local)
-                pos = anchor - _rotate_by_quat(m.jnt_pos[j], quat)
+                quat = quat_mul(quat, local)
+                pos = anchor - quat_rotate(m.jnt_pos[j], quat)
             else:
                 pos = pos + axis * delta
         pos, quat = jax.lax.optimization_barrier((pos, quat))
@@ -357,13 +335,13 @@ def kinematics(m, d, tree: BodyTree):
     xpos, xquat = jnp.stack(xpos), jnp.stack(xquat)
 
     def to_world(body, local_pos, local_quat):
-        return xpos[body] + _rotate_by_quat(local_pos, xquat[body]), _quat_to_mat(_quat_mul(xquat[body], local_quat))
+        return xpos[body] + quat_rotate(local_pos, xquat[body]), quat_to_mat(quat_mul(xquat[body], local_quat))
 
     xipos, ximat = to_world(np.arange(tree.nbody), m.body_ipos, m.body_iquat)
     geom_xpos, geom_xmat = to_world(tree.geom_body, m.geom_pos, m.geom_quat)
     site_xpos, site_xmat = to_world(tree.site_body, m.site_pos, m.site_quat)
     return d.replace(xanchor=jnp.stack(anchors), xaxis=jnp.stack(axes), xpos=xpos, xquat=xquat,
-                     xmat=_quat_to_mat(xquat), xipos=xipos, ximat=ximat, geom_xpos=geom_xpos,
+                     xmat=quat_to_mat(xquat), xipos=xipos, ximat=ximat, geom_xpos=geom_xpos,
                      geom_xmat=geom_xmat, site_xpos=site_xpos, site_xmat=site_xmat)
 
 

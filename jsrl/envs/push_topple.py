@@ -104,6 +104,8 @@ from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
 from etils import epath
 
+from jsrl.envs.rotations import quat_to_mat
+
 __all__ = [
     "ACT_SIZE",
     "BACKENDS",
@@ -162,17 +164,6 @@ VIOLATION_TEXT = (
 
 
 # -- pure measurements -------------------------------------------------------
-
-
-def quat_to_mat(quat: jax.Array) -> jax.Array:
-    """Rotation matrix (..., 3, 3) of unit quaternion(s) (w, x, y, z), body → world."""
-    w, x, y, z = (quat[..., i] for i in range(4))
-    rows = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
-    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
 def euler_xyz(quat: jax.Array) -> jax.Array:
