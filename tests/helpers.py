@@ -3,24 +3,23 @@
 import jax
 
 
-def train_single_run(trainer, key, hp):
-    """Init one run and call its jitted chunk for the whole run: (final state, per-chunk metrics)."""
-    state = jax.jit(trainer.init)(key, hp)
-    chunk = jax.jit(trainer.chunk)
+def _train(trainer, init, chunk, *init_args):
+    """Jit ``init`` and ``chunk`` and run every chunk of the run: (final state, per-chunk metrics)."""
+    state = jax.jit(init)(*init_args)
+    chunk = jax.jit(chunk)
     history = []
     for c in range(trainer.cfg.num_chunks):
         state, m = chunk(state, c * trainer.cfg.chunk_iters)
         history.append(jax.device_get(m))
     return state, history
+
+
+def train_single_run(trainer, key, hp):
+    """Init one run and call its jitted chunk for the whole run: (final state, per-chunk metrics)."""
+    return _train(trainer, trainer.init, trainer.chunk, key, hp)
 
 
 def train_vmapped_runs(trainer, keys, hp):
     """Init len(keys) runs (``hp`` leaves carry the run axis) and call the jitted ``chunk_many`` for
     the whole run: (final state, per-chunk metrics)."""
-    state = jax.jit(jax.vmap(trainer.init))(keys, hp)
-    chunk = jax.jit(trainer.chunk_many)
-    history = []
-    for c in range(trainer.cfg.num_chunks):
-        state, m = chunk(state, c * trainer.cfg.chunk_iters)
-        history.append(jax.device_get(m))
-    return state, history
+    return _train(trainer, jax.vmap(trainer.init), trainer.chunk_many, keys, hp)
