@@ -6,8 +6,8 @@ with ASORL is here:
 * **Running reward range.** r_min, r_max are the empirical extremes of every
   environment reward written to D so far (Algorithm 2 line 8). Each update
   folds in exactly the rows written since the previous update (the main ring's
-  write pointer says which; :func:`fold_reward_range`), so the cost is O(new
-  rows), not O(|D|). They start at ∓``R_FLOOR`` and are never allowed past
+  write pointer says which; :func:`fold_reward_range`) with one masked
+  reduction over the reward column. They start at ∓``R_FLOOR`` and are never allowed past
   them: Assumption 2 needs r_min < 0 < r_max, which fails early in training
   (or on a task whose rewards are all positive); clamping to tiny ±values keeps
   Eq. 4.2, Δ and λ finite instead of NaN, and is the safe side (tiny |r_min|
@@ -60,7 +60,6 @@ from jsrl.agents.base import Agent, Routing, Spec
 from jsrl.train.replay import Buffers, Ring, ring_sample, union_sample
 
 R_FLOOR = 1e-3  # |r_min|, r_max are kept >= this (Assumption 2 needs r_min < 0 < r_max)
-_FOLD_CHUNK = 256  # rows read per step while folding new rewards into the range
 
 PENALTY_HPARAMS = {
     "horizon": 10.0,  # H* (Assumption 1; §4.3.2: 10 for every task)
@@ -95,25 +94,18 @@ def init_range() -> dict:
 def fold_reward_range(rng: dict, ring: Ring) -> dict:
     """Fold the rewards written to ``ring`` since ``rng["seen_ptr"]`` into r_min, r_max.
 
-    The rows written since are ``seen_ptr, seen_ptr+1, ... ptr-1`` (mod capacity);
-    they are read ``_FOLD_CHUNK`` at a time in a while loop, so an update after a
-    long warm-up reads the warm-up once and later updates read a few rows.
+    The rows written since are ``seen_ptr, ..., ptr-1`` (mod capacity). They are
+    found by one masked min/max over the reward column: a fixed-shape reduction,
+    no loop. (A loop over just the new rows would be O(new rows), but its trip
+    count is data-dependent, and on a GPU each trip of such a ``while`` is a host
+    round trip: it made SORL's iteration several times slower than SACv2-Lag's.)
     """
     cap = ring.capacity
-    chunk = min(_FOLD_CHUNK, cap)
     new = (ring.ptr - rng["seen_ptr"]) % cap
     rewards = ring.data["reward"]
-
-    def body(i, carry):
-        lo, hi = carry
-        j = i * chunk + jnp.arange(chunk)
-        r = rewards[(rng["seen_ptr"] + j) % cap]
-        valid = j < new
-        return (jnp.minimum(lo, jnp.min(jnp.where(valid, r, jnp.inf))),
-                jnp.maximum(hi, jnp.max(jnp.where(valid, r, -jnp.inf))))
-
-    n_chunks = (new + chunk - 1) // chunk
-    lo, hi = jax.lax.fori_loop(0, n_chunks, body, (rng["r_min"], rng["r_max"]))
+    fresh = (jnp.arange(cap) - rng["seen_ptr"]) % cap < new
+    lo = jnp.minimum(rng["r_min"], jnp.min(jnp.where(fresh, rewards, jnp.inf)))
+    hi = jnp.maximum(rng["r_max"], jnp.max(jnp.where(fresh, rewards, -jnp.inf)))
     return {"r_min": jnp.minimum(lo, -R_FLOOR), "r_max": jnp.maximum(hi, R_FLOOR), "seen_ptr": ring.ptr}
 
 

@@ -330,56 +330,47 @@ def _offset(p: TheoryParams, x):
     return p.r_max * _geometric_sum(jnp.log(p.gamma), x) + _penalty_tail(p, x)
 
 
+MAX_HORIZON = 64  # largest H* lambda_for_delta handles (a static bound: H* itself may be traced)
+
+
 def lambda_for_delta(params: TheoryParams, delta_target):
     """Eq. 4.9 / 4.15 solved for λ: the largest λ > 0 with Δ(λ) = Δ_target.
 
     Precisely sup{λ > 0 : Δ(λ) >= Δ_target}, the most aggressive λ whose
     margin (Eq. 4.15) is still Δ_target; Δ(λ) = Δ_target there when finite.
-    Δ is concave piecewise linear (see :func:`delta`), each piece x a line
-    λ S(x) - U(x) with S increasing in x; for large λ the piece x = 1 is active.
-    - If S(1) >= 0, Δ never decreases, the sup is +inf (NaN in the degenerate
-      S(1) = 0 with Δ_target > -U(1)).
-    - Otherwise Newton's method from the right of the largest root (start at
-      the root of piece 1) visits piece roots λ_x = (Δ_target + U(x))/S(x)
-      and ends, exactly, in at most H* steps on the active piece.
+    Δ is the minimum over pieces x = 1..H* of the lines λ S(x) - U(x) (see
+    :func:`delta`), so {λ : Δ(λ) >= Δ_target} is the interval where every line
+    is >= Δ_target. Lines with S(x) < 0 bound it from above at their roots
+    (Δ_target + U(x))/S(x), lines with S(x) > 0 from below, lines with
+    S(x) = 0 hold everywhere or nowhere. Hence, in closed form (all H* pieces
+    at once, no loop: H* <= ``MAX_HORIZON``):
+    - the smallest upper root, when the interval is non-empty and that root is > 0;
+    - +inf when no line decreases (S(1) >= 0: Δ never decreases) and Δ_target
+      is reachable, NaN in the degenerate S = 0 case with Δ_target > -U(x);
     - NaN when no λ > 0 reaches Δ_target.
     Inside λγ_c <= 1 the active piece is x = H*, so λ = (Δ_target + U(H*))/S(H*).
     The answer is a guarantee only if λγ_c <= 1 (check with
     :func:`validate_guarantee_regime`). Differentiable in ``delta_target`` and
-    ``params`` (the active piece is held fixed; the iteration is not
-    differentiated).
+    ``params`` through the active piece.
     """
     _maybe_validate(params)
     if _concrete(delta_target):
         _require(np.isfinite(_np(delta_target)), "sorl_theory: delta_target must be finite")
+    if _concrete(params.horizon):
+        _require(_np(params.horizon) <= MAX_HORIZON,
+                 f"sorl_theory: lambda_for_delta handles H* <= {MAX_HORIZON}, got {params.horizon}")
     p = params
-    sg = jax.lax.stop_gradient
-    p0, dt0 = jax.tree.map(sg, p), sg(delta_target)
-    one = jnp.ones((), jnp.result_type(float))
-    s1 = _slope(p0, one)
-    lam0 = (dt0 + _offset(p0, one)) / jnp.where(s1 < 0, s1, -1.0)
-
-    def cond(carry):
-        i, _, _, status = carry
-        return (status == 0) & (i < p0.horizon + 2)
-
-    def body(carry):
-        i, lam, x_prev, _ = carry
-        x = uwc_length(p0, jnp.maximum(lam, 1e-30))
-        s = _slope(p0, x)
-        new = (dt0 + _offset(p0, x)) / jnp.where(s < 0, s, -1.0)
-        converged = x == x_prev
-        failed = ~converged & ((s >= 0) | ~(new > 0))
-        status = jnp.where(converged, 1, jnp.where(failed, 2, 0))
-        return i + 1, jnp.where(converged, lam, new), x, status
-
-    init_status = jnp.where(lam0 > 0, 0, 2)
-    _, _, x_star, status = jax.lax.while_loop(cond, body, (0, lam0, one, init_status))
-    ok = status == 1
-    s = _slope(p, x_star)
-    lam = (delta_target + _offset(p, x_star)) / jnp.where(ok, s, -1.0)
-    increasing = jnp.where((s1 == 0) & (dt0 > -_offset(p0, one)), jnp.nan, jnp.inf)
-    return jnp.where(s1 >= 0, increasing, jnp.where(ok, lam, jnp.nan))
+    x = jnp.arange(1, MAX_HORIZON + 1, dtype=jnp.result_type(float))
+    piece = x <= p.horizon
+    s, u = _slope(p, x), _offset(p, x)
+    down, up, flat = piece & (s < 0), piece & (s > 0), piece & (s == 0)
+    # safe denominators: a NaN in a branch jnp.where drops still poisons its gradient
+    upper = jnp.min(jnp.where(down, (delta_target + u) / jnp.where(down, s, -1.0), jnp.inf))
+    lower = jnp.max(jnp.where(up, (delta_target + u) / jnp.where(up, s, 1.0), -jnp.inf))
+    flat_ok = jnp.all(~flat | (-u >= delta_target))
+    reached = (upper >= lower) & (upper > 0) & flat_ok
+    return jnp.where(jnp.any(down), jnp.where(reached, upper, jnp.nan),
+                     jnp.where(flat_ok, jnp.inf, jnp.nan))
 
 
 # --------------------------------------------------------------------------- Eq. 4.6-4.7
