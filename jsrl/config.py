@@ -78,13 +78,12 @@ TASK_ALGO_HPARAMS: dict[tuple[str, str], dict[str, float]] = {
     ("egg_manipulate", "rcpo_meta_sac"): {"nu0": 1.0},
 }
 
-# Per-task run-option defaults (before --set): Gymnasium Robotics' episode
-# lengths for the tasks built on its Fetch and hand set-ups, and jsrl's for the drawer.
-TASK_OPTIONS: dict[str, dict[str, int]] = {
-    "fetch_push_topple": {"episode_length": 50},  # Gymnasium FetchPush max_episode_steps
-    "egg_manipulate": {"episode_length": 100},  # Gymnasium HandManipulateEgg max_episode_steps
-    "franka_close_drawer": {"episode_length": 300},  # jsrl's (jsrl.envs.franka_drawer.EPISODE_LENGTH)
-}
+def _task_episode_length(env: str) -> int:
+    """The task's registered time limit; RunOptions' 1000 for a name the registry does not know
+    (build_env then rejects it)."""
+    from jsrl.envs import ENV_NAMES, default_episode_length  # lazy: importing the tasks loads MuJoCo
+
+    return default_episode_length(env) if env in ENV_NAMES else RunOptions.episode_length
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +91,7 @@ class RunOptions:
     """Host-side options of a run."""
 
     backend: str = "mjx"  # physics pipeline: mjx | mjx_fast | generalized | positional | spring
-    episode_length: int = 1000  # time limit (thesis: 1000 steps); per-task defaults in TASK_OPTIONS
+    episode_length: int = 1000  # time limit (thesis: 1000 steps); a task's own default comes from its registry entry
     eval_every: int = 50_000  # env steps between deterministic evaluations (0: only at the end)
     checkpoint_every: int = 100_000  # env steps between checkpoints (0: only at the end)
     seed: int = 0  # seed of run 0; run i uses seed + i
@@ -198,7 +197,7 @@ def build_config(
     groups: dict[str, dict[str, Any]] = {
         "net": dataclasses.asdict(NetConfig()),
         "loop": dataclasses.asdict(LoopConfig()),
-        "options": {**dataclasses.asdict(RunOptions()), **TASK_OPTIONS.get(env, {})},
+        "options": {**dataclasses.asdict(RunOptions()), "episode_length": _task_episode_length(env)},
         "hparams": default_hparams(algo, env),
     }
     groups["net"]["hidden"] = tuple(groups["net"]["hidden"])

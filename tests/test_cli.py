@@ -212,3 +212,8 @@ def test_per_task_episode_length_default_and_override():
     assert build_config("sac", "franka_close_drawer", 1).options.episode_length == franka_drawer.EPISODE_LENGTH
     assert build_config("sac", "walker_velocity", 1).options.episode_length == 1000
     assert build_config("sac", "egg_manipulate", 1, sets=["episode_length=30"]).options.episode_length == 30
+    # the task's own time limit also when built from Python, without the CLI's config
+    from jsrl.envs import make_env
+
+    assert make_env("fetch_push_topple").episode_length == 50
+    assert make_env("fetch_push_topple", episode_length=7).episode_length == 7

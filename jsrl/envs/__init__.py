@@ -18,6 +18,7 @@ __all__ = [
     "ENV_NAMES",
     "TASK_TABLE",
     "TaskEntry",
+    "default_episode_length",
     "SafeEnv",
     "State",
     "Task",
@@ -42,6 +43,8 @@ class TaskEntry:
     threshold: float | None
     backends: tuple[str, ...]
     default_backend: str = "mjx"
+    episode_length: int = 1000
+    """Time limit in steps when none is given (the thesis' 1000; shorter for manipulation tasks)."""
 
 
 _REGISTRY: dict[str, TaskEntry] = {}
@@ -53,8 +56,11 @@ def register(entry: TaskEntry) -> None:
     _REGISTRY[entry.name] = entry
 
 
-def make_env(name: str, backend: str = "mjx", episode_length: int = 1000) -> SafeEnv:
-    """Build the registered task ``name`` on ``backend`` as a :class:`SafeEnv`."""
+def make_env(name: str, backend: str = "mjx", episode_length: int | None = None) -> SafeEnv:
+    """Build the registered task ``name`` on ``backend`` as a :class:`SafeEnv`.
+
+    ``episode_length`` (the time limit) defaults to the task's own (:func:`default_episode_length`).
+    """
     if name not in _REGISTRY:
         raise ValueError(f"unknown env {name!r}; choose one of: {', '.join(ENV_NAMES)}")
     entry = _REGISTRY[name]
@@ -62,7 +68,16 @@ def make_env(name: str, backend: str = "mjx", episode_length: int = 1000) -> Saf
         raise ValueError(
             f"unknown backend {backend!r} for {name}; choose one of: {', '.join(entry.backends)}"
         )
+    if episode_length is None:
+        episode_length = entry.episode_length
     return SafeEnv(entry.factory(backend), episode_length=episode_length, name=name)
+
+
+def default_episode_length(name: str) -> int:
+    """The registered task's time limit in steps (1000 unless the task module sets EPISODE_LENGTH)."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; choose one of: {', '.join(ENV_NAMES)}")
+    return _REGISTRY[name].episode_length
 
 
 def _register_spec(spec, make_task: Callable[..., Task], obs_dim: int, act_dim: int, threshold, backends) -> None:
@@ -108,7 +123,8 @@ for _setting in pour_coffee.SETTINGS.values():  # thesis §3.3.4, Table 3.4
                    pour_coffee.SPILL_ANGLE_DEG if _setting.spill_violation else None, pour_coffee.BACKENDS)
 
 def _register_module(name: str, module, factory: Callable[[str], Task], threshold: float) -> None:
-    """Register a task module that exports OBS_SIZE, ACT_SIZE, REWARD_TEXT, VIOLATION_TEXT and BACKENDS."""
+    """Register a task module that exports OBS_SIZE, ACT_SIZE, REWARD_TEXT, VIOLATION_TEXT, BACKENDS
+    and EPISODE_LENGTH."""
     register(
         TaskEntry(
             name=name,
@@ -119,6 +135,7 @@ def _register_module(name: str, module, factory: Callable[[str], Task], threshol
             violation=module.VIOLATION_TEXT,
             threshold=threshold,
             backends=module.BACKENDS,
+            episode_length=module.EPISODE_LENGTH,
         )
     )
 

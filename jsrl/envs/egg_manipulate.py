@@ -56,8 +56,8 @@ n_substeps = 20, dt = 40 ms):
   ~45 s of compile on a CPU): the egg, placed ≈ 3 cm above the palm, lands
   during the first two env steps (peak contact force measured ≈ 2–8 N).
 
-Episodes: 100 steps (Gymnasium's max_episode_steps; jsrl's config default
-for this task). Backends ``mjx`` (Gymnasium's solver settings: Newton, 20
+Episodes: 100 steps (``EPISODE_LENGTH``: Gymnasium's max_episode_steps; the
+task's default time limit). Backends ``mjx`` (Gymnasium's solver settings: Newton, 20
 iterations) and ``mjx_fast`` (Newton, 1 iteration, 4 line-search steps).
 """
 
@@ -75,6 +75,7 @@ from brax.envs.base import State
 from mujoco import mjx
 
 __all__ = [
+    "EPISODE_LENGTH",
     "BACKENDS",
     "DROP_HEIGHT",
     "EggManipulateTask",
@@ -98,6 +99,7 @@ SUCCESS_ANGLE = 0.1
 EGG_RADIUS, EGG_HALF_LENGTH = 0.03, 0.01
 ASSET = "hand/manipulate_egg.xml"
 OBS_SIZE, ACT_SIZE = 65, 20
+EPISODE_LENGTH = 100  # Gymnasium HandManipulateEgg's max_episode_steps
 REWARD_TEXT = "−(angle between egg and goal orientation, rad): Gymnasium Robotics' dense reward"
 VIOLATION_TEXT = (
     f"crushed (a hand–egg contact normal force > {FORCE_LIMIT:g} N in any physics step) or "
