@@ -15,8 +15,10 @@ all=("${meta[@]}" "${cmp[@]:0:3}")
 python -m jsrl.table "${all[@]}" --out "$d/table.md"
 [[ ${#meta[@]} -gt 0 ]] && python -m jsrl.plot "${meta[@]}" --layout fig3_3 --out "$d/fig3_3.png"
 [[ ${#cmp[@]} -gt 0 ]] && python -m jsrl.plot "${cmp[@]}" --layout fig4_5 --out "$d/fig4_5.png"
-if [[ -d $d/sorl_delta/run ]]; then
-  python -m jsrl.table "$d/sorl_delta/run" --out "$d/table_delta.md"
-  python -m jsrl.plot "$d/sorl_delta/run" --layout fig4_2 --out "$d/fig4_2.png"
-fi
+for sweep in "$d"/sorl_delta*/; do  # sorl_delta (this task) or sorl_delta_<other task>
+  [[ -d $sweep/run ]] || continue
+  tag=$(basename "$sweep"); tag=${tag#sorl_delta}
+  python -m jsrl.table "$sweep/run" --out "$d/table_delta$tag.md"
+  python -m jsrl.plot "$sweep/run" --layout fig4_2 --out "$d/fig4_2$tag.png"
+done
 echo "== $d: table.md, fig*.png"

@@ -13,10 +13,11 @@ while [[ $# -gt 0 && $1 != -- ]]; do
   item=$1; shift
   if [[ $item == sorl_delta:* ]]; then
     e=${item#sorl_delta:}
-    specs+=("sorl_delta_$e --algo sorl --env $e --seeds 3 --sweep delta=-100,50,300,500 $common")
+    name=sorl_delta; [[ $e != "$env" ]] && name=sorl_delta_$e
+    specs+=("$name --algo sorl --env $e --seeds 3 --sweep delta=-100,50,300,500 $common")
   else
     algo=${item%%:*} seeds=5; [[ $item == *:* ]] && seeds=${item#*:}
-    specs+=("${algo}_$env --algo $algo --env $env --seeds $seeds $common")
+    specs+=("$algo --algo $algo --env $env --seeds $seeds $common")
   fi
 done
 [[ ${1:-} == -- ]] && shift && for i in "${!specs[@]}"; do specs[$i]="${specs[$i]} $*"; done
