@@ -12,9 +12,9 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | 
 P="python benchmarks/latency_parts.py --env walker_velocity --seeds 8 --iters 200 --repeats 5"
 log() { grep -v -i warn | tee -a $OUT/profile_log.txt; }
 echo "== parts $(date +%T)" | tee -a $OUT/profile_log.txt
-timeout 240 $P --algo sac_lag,meta_sac_lag --backend mjx --out $OUT/parts_mjx.json 2>&1 | log
-timeout 120 $P --algo sac_lag --backend mjx_fast --out $OUT/parts_mjx_fast.json 2>&1 | log
+timeout 150 $P --algo sac_lag,meta_sac_lag --backend mjx --out $OUT/parts_mjx.json 2>&1 | log
+timeout 70 $P --algo sac_lag --backend mjx_fast --out $OUT/parts_mjx_fast.json 2>&1 | log
 echo "== command buffers $(date +%T)" | tee -a $OUT/profile_log.txt
-XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 120 $P --algo sac_lag --backend mjx \
+XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL timeout 90 $P --algo sac_lag --backend mjx \
   --out $OUT/parts_mjx_cmdbuf.json 2>&1 | log
 echo "== end $(date +%T)" | tee -a $OUT/profile_log.txt
