@@ -31,6 +31,8 @@ import time
 import jax
 import jax.numpy as jnp
 
+from throughput import device_name  # benchmarks/ is on sys.path when a script here runs
+
 tmap = jax.tree_util.tree_map
 
 
@@ -125,9 +127,7 @@ def main(argv=None):
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--out")
     a = p.parse_args(argv)
-    d = jax.devices()[0]
-    out = {"device": f"{d.platform}:{getattr(d, 'device_kind', '')}", "host": platform.node(),
-           "jax": jax.__version__, "results": []}
+    out = {"device": device_name(), "host": platform.node(), "jax": jax.__version__, "results": []}
     print(f"# device {out['device']} jax {jax.__version__}", flush=True)
     for backend in a.backend.split(","):
         for algo in a.algo.split(","):
