@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Unpack one gpu_side_by_side.sh call's runs.tar.gz into DEST and draw its tables and figures.
+# Unpack one gpu_call.sh (gpu_evidence.sh) call's runs.tar.gz into DEST and draw its tables and figures.
 #   bash experiments/collect_gpu.sh FILES_AT DEST
 # FILES_AT: the folder the device tool copied $OUT to (runs.tar.gz, gpu.txt, evidence_log.txt).
 set -euo pipefail
