@@ -51,9 +51,8 @@ def _time(fn, args, repeats):
 
 
 def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, sets=()):
-    from jsrl.agents.base import Spec
-    from jsrl.config import ALGOS, build_config
-    from jsrl.train.runner import build_env, build_trainer
+    from jsrl.config import build_config
+    from jsrl.train.runner import build_trainer
 
     cfg = build_config(
         algo, env_name, seeds,
@@ -78,7 +77,7 @@ def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, s
     iteration_s = statistics.median(walls) / iters
 
     # the env step alone, same batch of runs x envs
-    env = build_env(cfg.env, cfg.options.backend, cfg.options.episode_length)
+    env, ag = trainer.env, trainer.agent
     step2 = jax.vmap(jax.vmap(env.step))
     zeros = jnp.zeros((seeds, num_envs, env.action_size))
 
@@ -90,8 +89,6 @@ def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, s
     env_compile, env_s = _time(env_only, (state.env,), repeats)
 
     # the updates alone, on the filled buffers
-    ag = ALGOS[cfg.algo][0](cfg.net, Spec(env.observation_size, env.action_size))
-
     def update_only(agent_state, buffers, key):
         def body(carry, k):
             s = carry

@@ -95,6 +95,8 @@ class Trainer(NamedTuple):
     evaluate: object  # (TrainState, key) -> {"eval_return", "eval_violation_rate", ...}
     train: object  # (key, hp) -> (TrainState, per-chunk metrics): the whole run, pure
     cfg: LoopConfig
+    env: SafeEnv  # what it was built from, so tools can time or probe the parts alone
+    agent: Agent
 
 
 def _transition_example(env: SafeEnv, agent: Agent, agent_state, obs):
@@ -324,4 +326,4 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
 
         return jax.lax.scan(body, ts, jnp.arange(cfg.num_chunks))
 
-    return Trainer(init, chunk, chunk_many, evaluate, train, cfg)
+    return Trainer(init, chunk, chunk_many, evaluate, train, cfg, env, agent)
