@@ -42,7 +42,7 @@ ALGOS: dict[str, tuple[Callable, str]] = {
     "sac_lag": (make_sac_lag, "SACv2-Lag: Lagrangian of Eq. 3.2, dual step on nu (Eq. 3.11)"),
     "meta_sac_lag": (make_meta_sac_lag, "Meta SAC-Lag (Algorithm 1): epsilon (Eq. 3.5) and alpha (Eq. 3.6) meta-learned, RMSProp inner step"),
     "meta_sac_lag_sgd": (make_meta_sac_lag_sgd, "Meta SAC-Lag with plain SGD inner steps (closed-form setting of thesis §3.3.3)"),
-    "meta_sac_lag_keep": (make_meta_sac_lag_keep, "Meta SAC-Lag whose D also keeps violating transitions, so the reward critic sees violations end episodes (jsrl's variant; Algorithm 1 keeps them out of D)"),
+    "meta_sac_lag_keep": (make_meta_sac_lag_keep, "Meta SAC-Lag whose D also keeps violating transitions, so the reward critic sees violations end episodes (§3.2.3's prose; Algorithm 1 keeps them out of D)"),
     "meta_sac_lag_nl": (make_meta_sac_lag_nl, "Meta SAC-Lag with the nonlinear epsilon objective J_nl (Eq. 3.9)"),
     "rcpo_sac": (make_rcpo_sac, "RCPO-SACv2: actor on Q_r - nu Q_c (Eq. 2.40), SACv2 temperature, dual step on nu"),
     "rcpo_meta_sac": (make_rcpo_meta_sac, "RCPO-MetaSAC: RCPO-SACv2 with alpha meta-learned on Q_r - nu Q_c"),

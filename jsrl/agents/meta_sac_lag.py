@@ -295,9 +295,12 @@ def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
                       main_keeps_violations: bool = False) -> Agent:
     """Meta SAC-Lag; ``inner``, ``objective`` and the routing are static (one registry name each).
 
-    ``main_keeps_violations=True`` (``meta_sac_lag_keep``, not in the thesis)
-    also stores violating transitions in D, so the reward critic sees that a
-    violation ends the episode; Algorithm 1 (lines 8-11) keeps them out of D.
+    ``main_keeps_violations=True`` (``meta_sac_lag_keep``) also stores violating
+    transitions in D, so the reward critic sees that a violation ends the episode.
+    The thesis says both: Algorithm 1 (lines 8-11) keeps them out of D, while the
+    prose of §3.2.3 says "the main replay buffer D stores all the transitions
+    occurred while interacting with the environment". The default follows
+    Algorithm 1 (the issue asks for it); ``_keep`` is the §3.2.3 reading.
     """
     if inner not in INNER_OPTIMIZERS:
         raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
@@ -319,7 +322,7 @@ def make_meta_sac_lag_sgd(cfg: sac.NetConfig, spec: Spec) -> Agent:
 
 
 def make_meta_sac_lag_keep(cfg: sac.NetConfig, spec: Spec) -> Agent:
-    """Meta SAC-Lag whose D also keeps violating transitions (jsrl's variant, not the thesis')."""
+    """Meta SAC-Lag whose D also keeps violating transitions (§3.2.3's prose; Algorithm 1 does not)."""
     return make_meta_sac_lag(cfg, spec, name="meta_sac_lag_keep", main_keeps_violations=True)
 
 
