@@ -50,7 +50,7 @@ def _time(fn, args, repeats):
     return compile_s, statistics.median(walls)
 
 
-def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, sets=()):
+def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, sets=(), parts=True):
     from jsrl.config import build_config
     from jsrl.train.runner import build_trainer
 
@@ -75,6 +75,10 @@ def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, s
         jax.block_until_ready(compiled(state, (r + 1) * iters))
         walls.append(time.time() - t)
     iteration_s = statistics.median(walls) / iters
+    head = {"algo": algo, "env": env_name, "backend": backend, "seeds": seeds, "num_envs": num_envs,
+            "updates_per_iter": updates, "sets": list(sets), "iteration_ms": round(1e3 * iteration_s, 3)}
+    if not parts:
+        return {**head, "compile_s": {"iteration": round(it_compile, 1)}}
 
     # the env step alone, same batch of runs x envs
     env, ag = trainer.env, trainer.agent
@@ -102,9 +106,7 @@ def measure(algo, env_name, seeds, backend, num_envs, updates, iters, repeats, s
     upd_compile, upd_s = _time(update_only, (state.agent, state.buffers, jax.random.PRNGKey(1)), repeats)
     env_ms, upd_ms, it_ms = 1e3 * env_s / iters, 1e3 * upd_s / iters, 1e3 * iteration_s
     return {
-        "algo": algo, "env": env_name, "backend": backend, "seeds": seeds, "num_envs": num_envs,
-        "updates_per_iter": updates, "sets": list(sets),
-        "iteration_ms": round(it_ms, 3), "env_ms": round(env_ms, 3), "update_ms": round(upd_ms, 3),
+        **head, "env_ms": round(env_ms, 3), "update_ms": round(upd_ms, 3),
         "rest_ms": round(it_ms - env_ms - upd_ms, 3),
         "compile_s": {"iteration": round(it_compile, 1), "env": round(env_compile, 1),
                       "update": round(upd_compile, 1)},
@@ -122,13 +124,16 @@ def main(argv=None):
     p.add_argument("--iters", type=int, default=200, help="iterations per timed call")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--set", action="append", default=[])
+    p.add_argument("--iteration-only", action="store_true",
+                   help="time only the whole iteration (no env/update parts: fewer compiles)")
     p.add_argument("--out")
     a = p.parse_args(argv)
     out = {"device": device_name(), "host": platform.node(), "jax": jax.__version__, "results": []}
     print(f"# device {out['device']} jax {jax.__version__}", flush=True)
     for backend in a.backend.split(","):
         for algo in a.algo.split(","):
-            r = measure(algo, a.env, a.seeds, backend, a.num_envs, a.updates, a.iters, a.repeats, a.set)
+            r = measure(algo, a.env, a.seeds, backend, a.num_envs, a.updates, a.iters, a.repeats, a.set,
+                        parts=not a.iteration_only)
             out["results"].append(r)
             print(json.dumps(r), flush=True)
     if a.out:
