@@ -1,28 +1,35 @@
 #!/usr/bin/env bash
-# One device-tool call that trains several runs side by side on one GPU.
+# One device-tool call that trains several runs side by side on one GPU, resuming across calls.
 #   bash benchmarks/gpu_evidence.sh TIME_S "NAME jsrl.run-args..." ["NAME args..." ...]
 # Every run starts at once (its own process; XLA_PYTHON_CLIENT_MEM_FRACTION shares the card)
-# and is stopped by SIGTERM after TIME_S (jsrl.run then stops at a chunk boundary).
-# Every 30 s, and at the end, each run's config.json, metrics.csv, summary.json and stderr
-# tail are packed into $OUT/runs.tar.gz (the device returns at most 8 files).
+# and gets SIGTERM TIME_S seconds after the call began (jsrl.run then finishes its chunk and
+# writes a checkpoint; SIGKILL 60 s later). Give the device call TIME_S + 75 s.
+# Runs live in EVIDENCE_ROOT (default /tmp/jsrl_evidence), which a warm machine keeps between
+# calls: the same command again, on the same machine, skips finished runs and resumes the others
+# from their checkpoints (experiments/_common.sh's run_one). A fresh machine starts from zero.
+# Every 30 s, and at the end, each run's config.json, metrics.csv, summary.json and logs are
+# packed into $OUT/runs.tar.gz (the device returns at most 8 files), so a lost machine loses
+# only what came after the last call's pack.
 set -u
 time_s=$1; shift
+end=$(( $(date +%s) + time_s ))
 . "$(dirname "$0")/device_setup.sh"
 export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $#, 3))")
-# A fresh folder per call: a warm machine keeps /tmp between calls, and a run directory
-# that already holds a run is refused (and would be packed again).
-root=$(mktemp -d /tmp/runs.XXXX)
+root=${EVIDENCE_ROOT:-/tmp/jsrl_evidence}
+mkdir -p "$root"
 pack() {
-  (cd $root && tar czf /tmp/runs.tmp.tar.gz --exclude=checkpoints --exclude=tb */ 2>/dev/null) \
+  (cd "$root" && tar czf /tmp/runs.tmp.tar.gz --exclude=checkpoints --exclude=tb */ 2>/dev/null) \
     && mv /tmp/runs.tmp.tar.gz $OUT/runs.tar.gz
 }
+# The training command's prefix: SIGTERM at the call's deadline, whichever attempt is running.
+bounded() { timeout -s TERM -k 60 $(( end - $(date +%s) )) "$@"; }
 pids=()
 for spec in "$@"; do
   read -r name args <<<"$spec"
-  mkdir -p $root/$name
-  echo "$(date +%T) start $name: $args" | tee -a $OUT/evidence_log.txt
-  timeout -s TERM -k 60 "$time_s" python -m jsrl.run $args --out $root/$name/run \
-    > $root/$name/stdout.txt 2> $root/$name/stderr.txt &
+  mkdir -p "$root/$name"
+  echo "$(date +%T) $name: $args" | tee -a $OUT/evidence_log.txt
+  ( . "$(dirname "$0")/../experiments/_common.sh"; RUN_PREFIX=bounded
+    run_one "$root/$name/run" $args ) >> "$root/$name/stdout.txt" 2>> "$root/$name/stderr.txt" &
   pids+=($!)
 done
 (while sleep 30; do pack; done) &
@@ -31,5 +38,8 @@ for i in "${!pids[@]}"; do
   wait "${pids[$i]}"; rc=$?; echo "$(date +%T) exit $rc ${@:$((i + 1)):1}" | tee -a $OUT/evidence_log.txt
 done
 kill $packer; pack
-for d in $root/*/; do echo "== $d"; tail -c 600 $d/stderr.txt; echo; done >> $OUT/evidence_log.txt
-nvidia-smi --query-gpu=memory.used --format=csv,noheader >> $OUT/evidence_log.txt
+for spec in "$@"; do
+  read -r name _ <<<"$spec"; echo "== $name"; tail -c 600 "$root/$name/stderr.txt"; echo
+done >> $OUT/evidence_log.txt
+[[ -z ${DRY_RUN:-} ]] && nvidia-smi --query-gpu=memory.used --format=csv,noheader >> $OUT/evidence_log.txt
+df -h /tmp | tail -1 >> $OUT/evidence_log.txt

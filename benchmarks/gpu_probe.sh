@@ -11,7 +11,6 @@
 # Usage (device tool, carry .whl):  bash benchmarks/gpu_probe.sh
 set -u
 . "$(dirname "$0")/device_setup.sh"
-export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0  # D reuses C's compile
 python -c "import jax; print(jax.__version__, jax.devices())" | tee -a $OUT/gpu.txt
 T="python benchmarks/throughput.py --env walker_velocity --backend mjx --steps 2000 --chunk-steps 1000"
 log() { grep -v -i warn | tee -a $OUT/probe_log.txt; }

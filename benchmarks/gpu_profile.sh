@@ -22,8 +22,8 @@ step() {
   env $vars timeout "$left" $P "$@" --out $OUT/parts_$name.json 2>&1 | log
 }
 # 2026-12-15's call measured the first row only (sac_lag, mjx: env 13.9 of 15.8 ms); what it
-# left owed comes first. The compilation cache lets later steps reuse earlier compiles.
-export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
+# left owed comes first. The compilation cache (device_setup.sh) lets later steps reuse earlier
+# compiles, so a compile_s after the first of its program is a cache hit.
 step 70 mjx_fast "" --algo sac_lag --backend mjx_fast
 step 70 mjx_cmdbuf XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL --algo sac_lag --backend mjx
 step 70 mjx_fast_cmdbuf XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL --algo sac_lag --backend mjx_fast

@@ -1,11 +1,13 @@
 # Shared helpers of the experiment scripts (sourced, not run).
 #   run_one DIR ARGS...   train into DIR unless it already holds a finished run (summary.json);
 #                         an unfinished one is resumed from its checkpoint, or moved aside to
-#                         DIR.unfinished.<time> and retrained when it has none.
+#                         DIR.unfinished.<time> and retrained when it has none. RUN_PREFIX
+#                         (words, e.g. "timeout -s TERM 490") is put before each training command.
 #   finish OUT_ROOT LAYOUT... DIRS...  write OUT_ROOT/table.md (+ table.json) and one PNG per layout.
 set -euo pipefail
 
 PYTHON=${PYTHON:-python}
+RUN_PREFIX=${RUN_PREFIX:-}
 
 run_one() {
   local dir=$1 rc=0
@@ -16,7 +18,7 @@ run_one() {
   fi
   if [[ -d "$dir/checkpoints" ]]; then
     echo "== $dir: resuming"
-    "$PYTHON" -m jsrl.run --resume "$dir" || rc=$?
+    $RUN_PREFIX "$PYTHON" -m jsrl.run --resume "$dir" || rc=$?
     [[ $rc == 0 ]] && return 0
     [[ $rc != 2 ]] && return $rc  # 3: non-finite loss, 130: interrupted -- stop the script
   fi
@@ -26,7 +28,7 @@ run_one() {
     mv "$dir" "$aside"
   fi
   echo "== $dir: $*"
-  "$PYTHON" -m jsrl.run "$@" --out "$dir"
+  $RUN_PREFIX "$PYTHON" -m jsrl.run "$@" --out "$dir"
 }
 
 # finish OUT_ROOT "layout1 layout2" DIR...

@@ -1,24 +1,32 @@
 #!/usr/bin/env bash
-# Unpack one gpu_call.sh (gpu_evidence.sh) call's runs.tar.gz into DEST and draw its tables and figures.
-#   bash experiments/collect_gpu.sh FILES_AT DEST
+# Unpack a gpu_call.sh (gpu_evidence.sh) call's runs.tar.gz into DEST and draw its tables and figures.
+#   bash experiments/collect_gpu.sh FILES_AT DEST [RUN_DIR...]
 # FILES_AT: the folder the device tool copied $OUT to (runs.tar.gz, gpu.txt, evidence_log.txt).
+# RUN_DIR...: earlier run directories to draw and tabulate with these (e.g. another call's runs).
+# Runs are found as DEST/ENV/ALGO/run (gpu_call.sh) or DEST/NAME/run (older calls); every task
+# is a column of the figures, and each run's algorithm and task come from its config.json.
 set -euo pipefail
-src=$1 dest=$2
+src=$1 dest=$2; shift 2
 mkdir -p "$dest"
 tar xzf "$src/runs.tar.gz" -C "$dest"
 cp "$src"/gpu.txt "$src"/evidence_log.txt "$dest"/ 2>/dev/null || true
-d=$dest
-meta=(); cmp=()
-for a in sac_lag rcpo_sac rcpo_meta_sac meta_sac_lag meta_sac_lag_nl; do [[ -d $d/$a/run ]] && meta+=("$d/$a/run"); done
-for a in sorl asorl sac_c sac_lag; do [[ -d $d/$a/run ]] && cmp+=("$d/$a/run"); done
-all=("${meta[@]}" "${cmp[@]:0:3}")
-python -m jsrl.table "${all[@]}" --out "$d/table.md"
-[[ ${#meta[@]} -gt 0 ]] && python -m jsrl.plot "${meta[@]}" --layout fig3_3 --out "$d/fig3_3.png"
-[[ ${#cmp[@]} -gt 0 ]] && python -m jsrl.plot "${cmp[@]}" --layout fig4_5 --out "$d/fig4_5.png"
-for sweep in "$d"/sorl_delta*/; do  # sorl_delta (this task) or sorl_delta_<other task>
-  [[ -d $sweep/run ]] || continue
-  tag=$(basename "$sweep"); tag=${tag#sorl_delta}
-  python -m jsrl.table "$sweep/run" --out "$d/table_delta$tag.md"
-  python -m jsrl.plot "$sweep/run" --layout fig4_2 --out "$d/fig4_2$tag.png"
+mapfile -t found < <(find "$dest" -path '*/checkpoints' -prune -o -name config.json -path '*/run/*' -printf '%h\n' | sort)
+runs=("${found[@]}" "$@")
+algo_of() { python -c "import json,sys; print(json.load(open(sys.argv[1] + '/config.json'))['algo'])" "$1"; }
+swept() { python -c "import json,sys; print(bool(json.load(open(sys.argv[1] + '/config.json'))['sweep']))" "$1"; }
+meta=(); cmp=(); delta=(); single=()
+for r in "${runs[@]}"; do
+  a=$(algo_of "$r")
+  if [[ $(swept "$r") == True ]]; then delta+=("$r"); continue; fi
+  single+=("$r")
+  [[ " sac_lag rcpo_sac rcpo_meta_sac meta_sac_lag meta_sac_lag_nl " == *" $a "* ]] && meta+=("$r")
+  [[ " sorl asorl sac_c sac_lag " == *" $a "* ]] && cmp+=("$r")
 done
-echo "== $d: table.md, fig*.png"
+[[ ${#single[@]} -gt 0 ]] && python -m jsrl.table "${single[@]}" --out "$dest/table.md"
+[[ ${#meta[@]} -gt 0 ]] && python -m jsrl.plot "${meta[@]}" --layout fig3_3 --out "$dest/fig3_3.png"
+[[ ${#cmp[@]} -gt 0 ]] && python -m jsrl.plot "${cmp[@]}" --layout fig4_5 --out "$dest/fig4_5.png"
+if [[ ${#delta[@]} -gt 0 ]]; then
+  python -m jsrl.table "${delta[@]}" --out "$dest/table_delta.md"
+  python -m jsrl.plot "${delta[@]}" --layout fig4_2 --out "$dest/fig4_2.png"
+fi
+echo "== $dest: table.md, table_delta.md, fig*.png"

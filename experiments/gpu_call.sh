@@ -1,23 +1,29 @@
 #!/usr/bin/env bash
-# One device-tool call of this session's evidence plan: the runs of one task side by side
-# (benchmarks/gpu_evidence.sh) at 16 envs × 4 updates per iteration on mjx_fast.
-#   bash experiments/gpu_call.sh TIME_S ENV ALGO[:SEEDS] ... [-- extra jsrl.run args]
-# "sorl_delta:ENV" as an ALGO is the Fig. 4.2 sweep (3 seeds × Δ ∈ {-100, 50, 300, 500}) on ENV.
+# One device-tool call of evidence runs side by side (benchmarks/gpu_evidence.sh) at 16 envs × 4
+# updates per iteration on mjx_fast (0.25 updates per env step; the thesis setting is 1 env and
+# 1 update per env step, so say so with the results).
+#   bash experiments/gpu_call.sh TIME_S ENV:ALGO[:SEEDS] ... [-- extra jsrl.run args]
+# SEEDS defaults to 5. "ENV:sorl_delta" is the Fig. 4.2 sweep on ENV (3 seeds × Δ ∈ {-100, 50,
+# 300, 500}, one vmapped program). Each run lives in EVIDENCE_ROOT/ENV/ALGO/run, so the same
+# command again on the same warm machine resumes every unfinished run (give the device call
+# TIME_S + 75 s). STEPS (default 300000) is the length of every run.
 set -u
-time_s=$1 env=$2; shift 2
+time_s=$1; shift
 steps=${STEPS:-300000}
+# buffer_size: D never holds more than STEPS transitions, so a STEPS-sized D samples exactly as
+# Table 4.2's 1e6 one does and keeps 16+ processes' buffers and checkpoints small. 8000-step
+# chunks end within ~40 s even at 200 env steps/s per run, inside gpu_evidence.sh's 60-s grace.
 common="--steps $steps --num-envs 16 --backend mjx_fast --set updates_per_iter=4 \
---set chunk_steps=16000 --set eval_every=32000 --set warmup_steps=10000"
+--set chunk_steps=8000 --set eval_every=32000 --set warmup_steps=10000 --set buffer_size=$steps"
 specs=()
 while [[ $# -gt 0 && $1 != -- ]]; do
   item=$1; shift
-  if [[ $item == sorl_delta:* ]]; then
-    e=${item#sorl_delta:}
-    name=sorl_delta; [[ $e != "$env" ]] && name=sorl_delta_$e
-    specs+=("$name --algo sorl --env $e --seeds 3 --sweep delta=-100,50,300,500 $common")
+  IFS=: read -r env algo seeds <<<"$item"
+  if [[ -z $algo ]]; then echo "error: $item: expected ENV:ALGO[:SEEDS]" >&2; exit 2; fi
+  if [[ $algo == sorl_delta ]]; then
+    specs+=("$env/sorl_delta --algo sorl --env $env --seeds ${seeds:-3} --sweep delta=-100,50,300,500 $common")
   else
-    algo=${item%%:*} seeds=5; [[ $item == *:* ]] && seeds=${item#*:}
-    specs+=("$algo --algo $algo --env $env --seeds $seeds $common")
+    specs+=("$env/$algo --algo $algo --env $env --seeds ${seeds:-5} $common")
   fi
 done
 [[ ${1:-} == -- ]] && shift && for i in "${!specs[@]}"; do specs[$i]="${specs[$i]} $*"; done

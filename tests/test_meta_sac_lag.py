@@ -269,6 +269,28 @@ def test_fused_meta_step_equals_reference_gradients(problems, inner, objective):
     _assert_close(fused, ref)
 
 
+def test_epsilon_floor_bounds_epsilon_and_is_what_j_alpha_sees(problems):
+    """``epsilon_min``: ε' = max(ε + β_ε∇_εJ_ε, floor); ∇_ε is unchanged, and J_α uses the bounded ε'."""
+    nets, inp = problems["rmsprop"]
+
+    @jax.jit
+    def step(inp, eps, alpha, floor):
+        m = msl.meta_step(eps, alpha, inp, nets, EPS_LR, "rmsprop", "linear", epsilon_min=floor)
+        j_ref = msl.meta_objective_alpha(nets, m.actor, m.nu, m.epsilon, inp.critics, inp.init_obs)
+        return m.epsilon, m.epsilon_grad, m.j_alpha, j_ref
+
+    with jax.enable_x64(True):
+        eps, alpha = jnp.asarray(EPS), jnp.asarray(ALPHA)
+        free, g, j_free, _ = jax.device_get(step(inp, eps, alpha, -jnp.inf))
+        assert free != EPS
+        below = jax.device_get(step(inp, eps, alpha, free - 1.0))
+        assert below[0] == free and below[1] == g and below[2] == j_free  # an inactive floor changes nothing
+        floor = free + 1.0
+        held, g_held, j_held, j_ref = jax.device_get(step(inp, eps, alpha, floor))
+        assert held == floor and g_held == g
+        assert _rel(float(j_held), float(j_ref)) <= 1e-12 and j_held != j_free  # J_α at ε' = floor
+
+
 def _float64(tree):
     return tmap(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
 

@@ -12,6 +12,7 @@ One update, in the order of Algorithm 1 (lines 12-20):
    setting of the closed-form analysis §3.3.3).
 3. **ε step** on a resampled batch B' ⊂ D:
    ε' = ε + β_ε ∇_ε J_ε(π_φ'(ε))  with J_ε = E_B'[ν'_copy Q_c − Q_r]  (Eq. 3.5),
+   bounded below by ``epsilon_min`` (default −∞: the thesis does not bound ε),
    or the nonlinear J_ε^nl of Eq. 3.9 (``meta_sac_lag_nl``). ν'_copy is
    ``stop_gradient(ν')`` *inside J_ε only*: φ' still depends on ε through ν'
    and through the Lagrangian, and that path is differentiated.
@@ -72,6 +73,10 @@ META_HPARAMS = {
     # below: |∇_α J_α| ≈ 0.3 and |∇_ε J_ε| ≈ 1e-7 (it carries the factor β_νβ_φ
     # of Eq. 3.19), so each can cross its range in ~1e4-1e5 updates.
     "epsilon_lr": 100.0,  # β_ε (Eq. 3.4): ascent step on J_ε
+    # The thesis does not bound ε. Below 0, E[Q_c] ≤ ε cannot hold (Q_c ≥ 0) and the dual step
+    # raises ν every update; on hopper/walker both ε objectives take ε there (README). A floor
+    # of 0 keeps the constraint feasible; -inf (default) is the thesis' unbounded ε.
+    "epsilon_min": float("-inf"),
     "alpha_lr": 1e-4,  # β_α (Eq. 3.4): ascent step on J_α (on α itself, not log α)
     "alpha_min": 1e-4,  # α is kept in [alpha_min, 1] (Eq. 3.6: 0 < α ≤ 1)
 }
@@ -208,13 +213,13 @@ class MetaStep(NamedTuple):
 
 
 def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop", objective="linear",
-              nu_through_actor=False) -> MetaStep:
+              nu_through_actor=False, epsilon_min=-jnp.inf) -> MetaStep:
     """Steps 2-4 with **one** forward pass of the inner step; what :func:`update` runs.
 
     The inner step (ν', φ') is linearised once in (ε, α) by ``jax.vjp``; its
     pullback is then applied to the cotangent of J_ε w.r.t. (φ', ν') — which
     gives ∇_ε — and, after ε' is formed, to that of J_α (ε' a constant) — which
-    gives ∇_α. Same numbers, to round-off, as
+    gives ∇_α. ε' = max(ε + β_ε ∇_ε J_ε, ``epsilon_min``). Same numbers, to round-off, as
     ``jax.grad(epsilon_objective)`` and ``jax.grad(alpha_objective)`` (the
     reference forms, each of which re-runs the inner step): the pullback of a
     cotangent is its vector-Jacobian product, and ν' has no α path, so the
@@ -233,7 +238,7 @@ def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop"
         lambda p, n: meta_objective_epsilon(nets, p, n, inp.critics, inp.meta_obs, inp.meta_key, objective),
         argnums=(0, 1))(actor, nu)
     g_eps = pullback(ct_eps)[0]
-    epsilon_new = epsilon + epsilon_lr * g_eps
+    epsilon_new = jnp.maximum(epsilon + epsilon_lr * g_eps, epsilon_min)
 
     j_alpha, ct_alpha = jax.value_and_grad(
         lambda p, n: meta_objective_alpha(nets, p, n, epsilon_new, inp.critics, inp.init_obs),
@@ -279,7 +284,8 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
     hp = state.hp
     alpha = jnp.exp(state.log_alpha)
 
-    m = meta_step(state.epsilon, alpha, inp, nets, hp["epsilon_lr"], inner, objective)
+    m = meta_step(state.epsilon, alpha, inp, nets, hp["epsilon_lr"], inner, objective,
+                  epsilon_min=hp["epsilon_min"])
     alpha_new = clip_alpha(alpha + hp["alpha_lr"] * m.alpha_grad, hp)
 
     state = state.replace(actor=m.actor, actor_opt=m.actor_opt, nu=m.nu, epsilon=m.epsilon,
