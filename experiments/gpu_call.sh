@@ -13,7 +13,7 @@ steps=${STEPS:-300000}
 # buffer_size: D never holds more than STEPS transitions, so a STEPS-sized D samples exactly as
 # Table 4.2's 1e6 one does and keeps 16+ processes' buffers and checkpoints small. 8000-step
 # chunks end within ~40 s even at 200 env steps/s per run, inside gpu_evidence.sh's 60-s grace.
-# An evaluation is 1000 sequential env steps whatever the policy, about 15 % of a 300k run's
+# An evaluation is 1000 sequential env steps whatever the policy: an estimated 15 % of a 300k run's
 # time if taken every 32k steps, so every 96k here (the figures use the training metrics; J_r
 # uses the final evaluation, always taken).
 common="--steps $steps --num-envs 16 --backend mjx_fast --set updates_per_iter=4 \

@@ -207,3 +207,20 @@ def test_pareto_normalisation_maps_best_to_the_top_right():
     y, x = pareto.normalise([5.0, 5.0], [0.2, 0.2])  # all equal: best values
     np.testing.assert_allclose(y, [1.0, 1.0])
     np.testing.assert_allclose(x, [0.0, 0.0])
+
+
+def test_fig3_3_draws_epsilon_on_its_own_axis(tmp_path):
+    """ε far outside [0, 1] (Meta SAC-Lag's reached −9) must not squash the violation-rate curves."""
+    from jsrl.analysis import layouts
+
+    eps = [1.0, -1.0, -3.0, -6.0, -9.0, -9.0]
+    d = write_run_dir(tmp_path / "meta", "meta_sac_lag", "hopper_velocity", [
+        ({"run": 0, "seed": 0}, chunks([2] * 6, [2, 1, 1, 0, 1, 0], [5] * 6, {5: (9.0, 0.0)}, {"epsilon": eps}))])
+    fig = layouts.figure("fig3_3", tables.load_all([d]))
+    (viol,) = [ax for ax in fig.axes if ax.get_ylabel() == "violation rate"]
+    lo, hi = viol.get_ylim()
+    assert -0.2 < lo and hi < 1.2, (lo, hi)  # the rate's own scale
+    rates = np.concatenate([line.get_ydata() for line in viol.lines])
+    np.testing.assert_allclose(sorted(set(rates)), [0.0, 0.5, 1.0])
+    (eps_line,) = layouts.epsilon_axis(viol).lines
+    np.testing.assert_allclose(eps_line.get_ydata(), eps)

@@ -8,7 +8,8 @@ metrics of ``metrics.csv``:
 
 * ``fig3_3`` (Fig. 3.3): rows training episode return, α, training violation
   rate; where a method logs ε (SACv2-Lag, Meta SAC-Lag, RCPO) it is drawn
-  dashed in the violation-rate panel.
+  dashed in the violation-rate panel, on its own right-hand axis (ε can leave
+  [0, 1] by far: Meta SAC-Lag's went below −9 on hopper).
 * ``fig4_2`` (Fig. 4.2): undiscounted training episode return (y) against
   cumulative training violations (x), both seed means at the same chunk.
 * ``fig4_3`` (Fig. 4.3): rows training return and failure rate, and the
@@ -93,13 +94,22 @@ def _curve_rows(axes, tasks, methods, groups, colors, rows, extra=None):
                 ax.set_xlabel("env steps per seed")
 
 
+def epsilon_axis(ax):
+    """The right-hand ε axis of a fig3_3 violation-rate panel, made on first use."""
+    twin = getattr(ax, "_jsrl_epsilon_axis", None)
+    if twin is None:
+        twin = ax._jsrl_epsilon_axis = ax.twinx()
+        twin.set_ylabel("ε (dashed)", fontsize=8)
+    return twin
+
+
 def _epsilon_dashed(ax, metric, runs, color) -> bool:
     if metric != "violation_rate":
         return False
     c = curve(runs, "epsilon")
     if c is None:
         return False
-    ax.plot(c[0], c[1], "--", color=color, linewidth=1)
+    epsilon_axis(ax).plot(c[0], c[1], "--", color=color, linewidth=1)
     return True
 
 
@@ -137,6 +147,17 @@ def _has(groups, name):
 
 
 def render(layout: str, runs: list[Run], out: str, title: str = "") -> str:
+    """Draw ``layout`` of ``runs`` into the PNG file ``out``; returns ``out``."""
+    import matplotlib.pyplot as plt
+
+    fig = figure(layout, runs, title)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def figure(layout: str, runs: list[Run], title: str = ""):
+    """The matplotlib figure of ``layout`` (Agg backend); the caller saves and closes it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -194,6 +215,4 @@ def render(layout: str, runs: list[Run], out: str, title: str = "") -> str:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return fig
