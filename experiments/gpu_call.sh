@@ -10,14 +10,17 @@
 set -u
 time_s=$1; shift
 steps=${STEPS:-300000}
-# buffer_size: D never holds more than STEPS transitions, so a STEPS-sized D samples exactly as
+total=$(( (steps + 7999) / 8000 * 8000 ))  # a run's env steps: whole 8000-step chunks
+# buffer_size: D never holds more than a run's env steps, so a D of that size samples exactly as
 # Table 4.2's 1e6 one does and keeps 16+ processes' buffers and checkpoints small. 8000-step
 # chunks end within ~40 s even at 200 env steps/s per run, inside gpu_evidence.sh's 60-s grace.
 # An evaluation is 1000 sequential env steps whatever the policy: an estimated 15 % of a 300k run's
 # time if taken every 32k steps, so every 96k here (the figures use the training metrics; J_r
-# uses the final evaluation, always taken).
+# uses the final evaluation, always taken). A checkpoint every 48k bounds what a SIGKILL (a chunk
+# outlasting the grace) can lose; writing one blocks only its own process.
 common="--steps $steps --num-envs 16 --backend mjx_fast --set updates_per_iter=4 \
---set chunk_steps=8000 --set eval_every=96000 --set warmup_steps=10000 --set buffer_size=$steps"
+--set chunk_steps=8000 --set eval_every=96000 --set checkpoint_every=48000 --set warmup_steps=10000 \
+--set buffer_size=$total"
 specs=()
 while [[ $# -gt 0 && $1 != -- ]]; do
   item=$1; shift
