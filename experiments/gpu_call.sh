@@ -6,7 +6,8 @@
 # SEEDS defaults to 5. "ENV:sorl_delta" is the Fig. 4.2 sweep on ENV (3 seeds × Δ ∈ {-100, 50,
 # 300, 500}, one vmapped program). Each run lives in EVIDENCE_ROOT/ENV/ALGO/run, so the same
 # command again on the same warm machine resumes every unfinished run (give the device call
-# TIME_S + 75 s). STEPS (default 300000) is the length of every run.
+# TIME_S + 75 s). STEPS (default 300000) is the length of every run. A run's folder is named by
+# ENV/ALGO only: runs with other "--" args need their own EVIDENCE_ROOT, or they would resume these.
 set -u
 time_s=$1; shift
 steps=${STEPS:-300000}
