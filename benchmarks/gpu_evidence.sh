@@ -22,7 +22,11 @@ pack() {
     && mv /tmp/runs.tmp.tar.gz $OUT/runs.tar.gz
 }
 # The training command's prefix: SIGTERM at the call's deadline, whichever attempt is running.
-bounded() { timeout -s TERM -k 60 $(( end - $(date +%s) )) "$@"; }
+# At least 1 s: `timeout 0` would mean no limit at all (an attempt started at the deadline).
+bounded() {
+  local left=$(( end - $(date +%s) ))
+  timeout -s TERM -k 60 $(( left < 1 ? 1 : left )) "$@"
+}
 pids=()
 for spec in "$@"; do
   read -r name args <<<"$spec"
