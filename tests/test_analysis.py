@@ -13,12 +13,17 @@ from jsrl.analysis import plot, tables
 LAYOUTS = ("default", "fig3_3", "fig4_2", "fig4_5")
 
 
-def write_run_dir(path, algo, env, runs, sweep=None, hparams=None):
-    """``runs``: list of (identity dict, list of per-chunk metric dicts); NaN/None -> blank cell."""
+def write_run_dir(path, algo, env, runs, sweep=None, hparams=None, total_steps=None):
+    """``runs``: list of (identity dict, list of per-chunk metric dicts); NaN/None -> blank cell.
+
+    Chunk c ends at env step 100·(c + 1); ``total_steps`` goes to config.json's loop section.
+    """
     os.makedirs(path, exist_ok=True)
     seeds = len({ident["seed"] for ident, _ in runs})
     cfg = {"algo": algo, "env": env, "seeds": seeds, "hparams": hparams or {},
            "sweep": {"key": sweep[0], "values": list(sweep[1])} if sweep else None}
+    if total_steps is not None:
+        cfg["loop"] = {"total_steps": total_steps}
     with open(os.path.join(path, "config.json"), "w") as f:
         json.dump(cfg, f)
     rows = []
@@ -122,6 +127,25 @@ def test_table_cli_writes_markdown_and_json(synthetic, tmp_path):
     # Table 3.3 layout: best J_r (meta, 35) and best J_c (meta, 0.167) in bold.
     assert "| walker_velocity | 15.00 ± 5.00 | 0.375 ± 0.125 | **35.00 ± 5.00** | **0.167 ± 0.167** |" in md
     assert "sac_lag J_r" in md and "| walker_velocity | sac_lag | 2 | 600 |" in md
+
+
+def test_a_run_cut_short_is_marked_with_the_step_of_its_last_evaluation(tmp_path):
+    # 4 chunks (400 steps) of a run configured for 600; evaluated at chunk 1 (step 200) only.
+    short = write_run_dir(tmp_path / "short", "sorl", "walker_velocity", [
+        ({"run": 0, "seed": 0}, chunks([2] * 4, [1] * 4, [1.0] * 4, {1: (5.0, 0.5)})),
+        ({"run": 1, "seed": 1}, chunks([2] * 4, [0] * 4, [1.0] * 4, {1: (7.0, 0.0), 3: (9.0, 0.0)})),
+    ], total_steps=600)
+    done = write_run_dir(tmp_path / "done", "sac_lag", "walker_velocity", [
+        ({"run": 0, "seed": 0}, chunks([2] * 6, [1] * 6, [1.0] * 6, {5: (3.0, 1.0)}))], total_steps=600)
+    t = tables.build_table([short, done])
+    s, d = _row(t, "walker_velocity", "sorl"), _row(t, "walker_velocity", "sac_lag")
+    assert s["incomplete"] and not d["incomplete"]
+    assert s["J_r"]["mean"] == pytest.approx(7.0)  # seeds' last evaluations: 5 (step 200) and 9 (step 400)
+    assert s["eval_env_steps"] == 200 and d["eval_env_steps"] == 600
+    md = tables.to_markdown(t)
+    assert "| walker_velocity | sorl | 2 | 400 of 600 | 200 | 7.00 ± 2.00 |" in md
+    assert "| walker_velocity | sac_lag | 1 | 600 | 600 | 3.00 ± 0.00 |" in md
+    assert "| walker_velocity | 7.00 ± 2.00† |" in md.replace("**", "") and "† stopped before" in md
 
 
 def test_fallback_without_episode_columns(tmp_path):

@@ -23,6 +23,11 @@ mean ± std over seeds of these per-seed numbers, all read from ``metrics.csv``
 * extras (JSON and the detail table): ``eval_violation_rate`` (same row as
   ``J_r``) and ``train_return`` (episode-weighted mean training return over the
   same last-K window as ``J_c``).
+* A run that stopped before its configured ``loop.total_steps`` (a time limit,
+  a crash) is **marked, not dropped**: its J_r is then its last evaluation,
+  which may precede its last chunk, so the detail table gives the step J_r was
+  taken at ("J_r at", the earliest over seeds) and the steps reached as
+  "N of T"; the wide table marks its cells with †.
 
 Aggregation over seeds: mean and population std (``ddof=0``, as in
 ``summary.json``) of the finite per-seed values; ``n`` counts them. Runs of
@@ -83,6 +88,7 @@ class Run:
     sweep_value: float | None
     hparams: dict
     rows: list = field(default_factory=list)
+    total_steps: float | None = None  # the run's configured length (config.json loop.total_steps)
 
     @property
     def label(self) -> str:
@@ -115,6 +121,7 @@ def load_runs(run_dir: str) -> list[Run]:
             cfg = json.load(f)
         sweep_key = cfg["sweep"]["key"] if cfg.get("sweep") else None
         algo, env, hparams = cfg["algo"], cfg["env"], dict(cfg.get("hparams", {}))
+        total_steps = (cfg.get("loop") or {}).get("total_steps")
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise RunDirError(f"{run_dir}: config.json is corrupt ({type(e).__name__}: {e})") from None
     runs: dict[int, Run] = {}
@@ -126,7 +133,8 @@ def load_runs(run_dir: str) -> list[Run]:
             i = int(row["run"])
             if i not in runs:
                 runs[i] = Run(run_dir, algo, env, i, int(row.get("seed", i)), sweep_key,
-                              row.get(sweep_key) if sweep_key else None, hparams)
+                              row.get(sweep_key) if sweep_key else None, hparams,
+                              total_steps=float(total_steps) if total_steps is not None else None)
             runs[i].rows.append(row)
     if not runs:
         raise RunDirError(f"{run_dir}: metrics.csv has no rows (the run wrote no chunk)")
@@ -168,7 +176,7 @@ def run_numbers(run: Run, last_k: int = DEFAULT_LAST_K) -> dict:
         "cum_violations": float(run.rows[-1].get("cum_violations", math.nan)),
         "eval_violation_rate": eval_viol, "train_return": train_ret,
         "eval_env_steps": eval_step, "env_steps": float(run.rows[-1]["env_steps"]),
-        "window_chunks": len(window),
+        "total_steps": run.total_steps, "window_chunks": len(window),
     }
 
 
@@ -195,12 +203,19 @@ def build_table(run_dirs: list[str], last_k: int = DEFAULT_LAST_K) -> dict:
         m = meta[(env, label)]
         row = {"task": env, "method": label, "algo": m.algo, "sweep_key": m.sweep_key,
                "sweep_value": m.sweep_value, "seeds": len(per_seed),
-               "env_steps": max(p["env_steps"] for p in per_seed)}
+               "env_steps": max(p["env_steps"] for p in per_seed),
+               # the earliest step any seed's J_r was taken at, and whether a seed stopped short
+               "eval_env_steps": min(p["eval_env_steps"] for p in per_seed),
+               "total_steps": m.total_steps,
+               "incomplete": any(p["total_steps"] is not None and p["env_steps"] < p["total_steps"]
+                                 for p in per_seed)}
         row.update({k: _agg([p[k] for p in per_seed]) for k in METRICS})
         row["per_seed"] = per_seed
         rows.append(row)
     return {"last_k": last_k, "definitions": {
         "J_r": "final deterministic-evaluation return (eval_return of each run's last evaluated chunk)",
+        "eval_env_steps": "the earliest env step at which any seed's J_r was taken",
+        "incomplete": "a seed stopped before its configured total_steps (config.json loop.total_steps)",
         "J_c": f"training violation rate over the last {last_k} chunks: sum(violations) / sum(episodes)",
         "cum_violations": "cum_violations of each run's last chunk",
         "aggregate": "mean and population std (ddof=0) over seeds of finite per-seed values",
@@ -233,17 +248,35 @@ def to_markdown(table: dict) -> str:
             if r is None:
                 cells += ["", ""]
                 continue
+            mark = SHORT_MARK if r.get("incomplete") else ""
             jr, jc = _pm(r["J_r"], 2), _pm(r["J_c"], 3)
-            cells.append(f"**{jr}**" if len(present) > 1 and r["J_r"]["mean"] == best_r else jr)
-            cells.append(f"**{jc}**" if len(present) > 1 and r["J_c"]["mean"] == best_c else jc)
+            cells.append((f"**{jr}**" if len(present) > 1 and r["J_r"]["mean"] == best_r else jr) + mark)
+            cells.append((f"**{jc}**" if len(present) > 1 and r["J_c"]["mean"] == best_c else jc) + mark)
         out.append(f"| {t} | " + " | ".join(cells) + " |")
-    out += ["", "| Task | Method | seeds | env steps | J_r | J_c | cum. violations | eval violation rate "
-            f"| train return (last {k}) |", "|---|---|---|---|---|---|---|---|---|"]
+    if any(r.get("incomplete") for r in rows):
+        out += ["", f"{SHORT_MARK} stopped before its configured length: the env steps it reached are in the "
+                "table below, and its J_r is the evaluation at the step in the column J_r at."]
+    out += ["", "| Task | Method | seeds | env steps | J_r at | J_r | J_c | cum. violations | eval violation rate "
+            f"| train return (last {k}) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['task']} | {r['method']} | {r['seeds']} | {int(r['env_steps']):,} | {_pm(r['J_r'], 2)} "
-                   f"| {_pm(r['J_c'], 3)} | {_pm(r['cum_violations'], 1)} | {_pm(r['eval_violation_rate'], 3)} "
-                   f"| {_pm(r['train_return'], 2)} |")
+        out.append(f"| {r['task']} | {r['method']} | {r['seeds']} | {_steps_cell(r)} | {_int_cell(r.get('eval_env_steps'))} "
+                   f"| {_pm(r['J_r'], 2)} | {_pm(r['J_c'], 3)} | {_pm(r['cum_violations'], 1)} "
+                   f"| {_pm(r['eval_violation_rate'], 3)} | {_pm(r['train_return'], 2)} |")
     return "\n".join(out) + "\n"
+
+
+SHORT_MARK = "†"
+
+
+def _int_cell(v) -> str:
+    return f"{int(v):,}" if v is not None and math.isfinite(v) else "n/a"
+
+
+def _steps_cell(row: dict) -> str:
+    """Env steps reached; "N of T" when a seed stopped before the configured total T."""
+    if row.get("incomplete"):
+        return f"{int(row['env_steps']):,} of {int(row['total_steps']):,}"
+    return f"{int(row['env_steps']):,}"
 
 
 def _clean(obj):
