@@ -205,7 +205,8 @@ def build_table(run_dirs: list[str], last_k: int = DEFAULT_LAST_K) -> dict:
                "sweep_value": m.sweep_value, "seeds": len(per_seed),
                "env_steps": max(p["env_steps"] for p in per_seed),
                # the earliest step any seed's J_r was taken at, and whether a seed stopped short
-               "eval_env_steps": min(p["eval_env_steps"] for p in per_seed),
+               "eval_env_steps": min((p["eval_env_steps"] for p in per_seed if math.isfinite(p["eval_env_steps"])),
+                                     default=math.nan),
                "total_steps": m.total_steps,
                "incomplete": any(p["total_steps"] is not None and p["env_steps"] < p["total_steps"]
                                  for p in per_seed)}
