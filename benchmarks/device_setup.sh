@@ -13,3 +13,11 @@ else
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache} JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
+# A fresh machine starts with an empty cache, and compiling costs ~100-150 s of a call when ten
+# processes compile at once. gpu_evidence.sh returns the cache as $OUT/jax_cache.tar.gz; put that
+# file at .jax_cache/cache.tar.gz and carry ".jax_cache" to start the next machine with it (its
+# entries are keyed by card, jax version and program, so a cache from another card only misses).
+if [[ -f .jax_cache/cache.tar.gz ]]; then
+  mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf .jax_cache/cache.tar.gz -C "$JAX_COMPILATION_CACHE_DIR" \
+    && echo "compilation cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries carried in"
+fi

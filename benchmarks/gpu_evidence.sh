@@ -47,3 +47,9 @@ for spec in "$@"; do
 done >> $OUT/evidence_log.txt
 [[ -z ${DRY_RUN:-} ]] && nvidia-smi --query-gpu=memory.used --format=csv,noheader >> $OUT/evidence_log.txt
 df -h /tmp | tail -1 >> $OUT/evidence_log.txt
+# The compilation cache, for the next fresh machine (device_setup.sh), if it fits the carry limit.
+if [[ -d $JAX_COMPILATION_CACHE_DIR ]]; then
+  tar czf /tmp/jax_cache.tar.gz -C "$JAX_COMPILATION_CACHE_DIR" . \
+    && (( $(stat -c %s /tmp/jax_cache.tar.gz) <= 48 * 1024 * 1024 )) && mv /tmp/jax_cache.tar.gz $OUT/ \
+    || echo "compilation cache not returned (over 48 MiB or unreadable)" >> $OUT/evidence_log.txt
+fi
