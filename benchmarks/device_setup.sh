@@ -16,7 +16,10 @@ export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache} JA
 # A fresh machine starts with an empty cache, and compiling costs ~100-150 s of a call when ten
 # processes compile at once. gpu_evidence.sh returns the cache as $OUT/jax_cache.tar.gz; put that
 # file at .jax_cache/cache.tar.gz and carry ".jax_cache" to start the next machine with it (its
-# entries are keyed by card, jax version and program, so a cache from another card only misses).
+# entries are keyed by card, jax version, program and the cache directory's own path, so a cache
+# from another card, or unpacked elsewhere than JAX_COMPILATION_CACHE_DIR was, only misses). A
+# CPU rehearsal (DRY_RUN=1, point_hazard, 2 seeds × 2000 steps): 57 s from an empty cache, 35 s
+# with the carried one, no entry added.
 if [[ -f .jax_cache/cache.tar.gz ]]; then
   mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf .jax_cache/cache.tar.gz -C "$JAX_COMPILATION_CACHE_DIR" \
     && echo "compilation cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries carried in"
