@@ -47,9 +47,10 @@ for spec in "$@"; do
 done >> $OUT/evidence_log.txt
 [[ -z ${DRY_RUN:-} ]] && nvidia-smi --query-gpu=memory.used --format=csv,noheader >> $OUT/evidence_log.txt
 df -h /tmp | tail -1 >> $OUT/evidence_log.txt
-# The compilation cache, for the next fresh machine (device_setup.sh), if it fits the carry limit.
+# The compilation cache, for the next fresh machine (device_setup.sh), if it fits beside .whl/
+# (43 MiB) in the device tool's 64-MiB carry.
 if [[ -d $JAX_COMPILATION_CACHE_DIR ]]; then
   tar czf /tmp/jax_cache.tar.gz -C "$JAX_COMPILATION_CACHE_DIR" . \
-    && (( $(stat -c %s /tmp/jax_cache.tar.gz) <= 48 * 1024 * 1024 )) && mv /tmp/jax_cache.tar.gz $OUT/ \
-    || echo "compilation cache not returned (over 48 MiB or unreadable)" >> $OUT/evidence_log.txt
+    && (( $(stat -c %s /tmp/jax_cache.tar.gz) <= 20 * 1024 * 1024 )) && mv /tmp/jax_cache.tar.gz $OUT/ \
+    || echo "compilation cache not returned (over 20 MiB or unreadable)" >> $OUT/evidence_log.txt
 fi
