@@ -6,7 +6,8 @@
 # than that model): A ≈ 355 s, B ≈ 325 s, C ≈ 300 s, plus ~100 s of compiling. A and B finish
 # issue 3's runs; A, B and C together issue 4's.
 #   device tool, carry [".whl"] (and ".jax_cache" if present), timeout_s TIME_S + 75:
-#   bash experiments/gpu_owed.sh A 500
+#   bash experiments/gpu_owed.sh A 500 [-- extra jsrl.run args]
+# CPU rehearsal: DRY_RUN=1 OUT=/tmp/o STEPS=8000 bash experiments/gpu_owed.sh A 900 -- --set warmup_steps=2000
 # Done at >= 300k (benchmarks/results/): walker sac_lag:8, meta_sac_lag (gpu_h100_walker_e16u4/);
 # walker sac_c, hopper sac_lag:8, rcpo_sac, rcpo_meta_sac, sorl, sac_c (gpu_h200_e16u4_20261216/).
 set -u
@@ -17,4 +18,4 @@ case ${1:?GROUP (A, B or C)} in
   C) runs=(walker_velocity:asorl walker_velocity:sorl_delta ant_velocity:sorl_delta) ;;
   *) echo "error: group $1: expected A, B or C" >&2; exit 2 ;;
 esac
-exec bash "$(dirname "$0")/gpu_call.sh" "${2:?TIME_S}" "${runs[@]}"
+exec bash "$(dirname "$0")/gpu_call.sh" "${2:?TIME_S}" "${runs[@]}" "${@:3}"  # e.g. -- --set k=v
