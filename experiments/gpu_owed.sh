@@ -7,7 +7,8 @@
 # issue 3's runs; A, B and C together issue 4's.
 #   device tool, carry [".whl"] (and ".jax_cache" if present), timeout_s TIME_S + 75:
 #   bash experiments/gpu_owed.sh A 500 [-- extra jsrl.run args]
-# CPU rehearsal: DRY_RUN=1 OUT=/tmp/o STEPS=8000 bash experiments/gpu_owed.sh A 900 -- --set warmup_steps=2000
+# CPU rehearsal (its four walker programs compiled for over 17 min on 2 cores, so give it time):
+#   DRY_RUN=1 OUT=/tmp/o STEPS=8000 bash experiments/gpu_owed.sh A 3600 -- --set warmup_steps=2000
 # Done at >= 300k (benchmarks/results/): walker sac_lag:8, meta_sac_lag (gpu_h100_walker_e16u4/);
 # walker sac_c, hopper sac_lag:8, rcpo_sac, rcpo_meta_sac, sorl, sac_c (gpu_h200_e16u4_20261216/).
 set -u
