@@ -13,7 +13,7 @@ else
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache} JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
-# A fresh machine starts with an empty cache, and compiling costs ~100-150 s of a call when ten
+# A fresh machine starts with an empty cache, and compiling costs ~130 s of a call when ten
 # processes compile at once. gpu_evidence.sh returns the cache as $OUT/jax_cache.tar.gz; put that
 # file at .jax_cache/cache.tar.gz and carry ".jax_cache" to start the next machine with it (its
 # entries are keyed by card, jax version, program and the cache directory's own path, so a cache
