@@ -107,17 +107,31 @@ def test_reward_is_minus_the_rotation_error(resting):
 
 
 def test_normal_forces_match_mujoco(task, resting):
-    """MJX constraint forces decoded by ``normal_forces`` equal MuJoCo's mj_contactForce."""
+    """MJX constraint forces decoded by ``normal_forces`` equal MuJoCo's contact normal forces.
+
+    The reference is what ``mj_contactForce`` computes for a pyramidal cone (MuJoCo's
+    engine_support.c): the normal force of contact i is the sum of its 2(dim − 1) pyramid-edge
+    forces ``efc_force[efc_address : efc_address + 2(dim − 1)]`` (one row if dim = 1), read here from the MjData that
+    ``mjx.get_data`` builds (MuJoCo's row layout, after it drops MJX's inactive rows). It is
+    summed in NumPy, with the rows' bounds checked, rather than by calling ``mj_contactForce``:
+    in one CI run (2026-12-16, two pytest-xdist processes) that call returned −2.5e180 for one
+    of the three contacts, an out-of-range or uninitialised read that 300 repeats in one process
+    did not reproduce.
+    """
     _, last, _ = resting
     one = jax.tree.map(lambda x: x[0], last.pipeline_state)
     mask = task.hand_egg_mask(one)
     ours = np.asarray(egg.normal_forces(one, mask))
+    assert task.mj_model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
     d = mjx.get_data(task.mj_model, one)
+    efc_force = np.array(d.efc_force)
+    assert efc_force.shape == (d.nefc,) and np.all(np.isfinite(efc_force))
     ref = np.zeros(d.ncon)
-    f6 = np.zeros(6)
     for i in range(d.ncon):
-        mujoco.mj_contactForce(task.mj_model, d, i, f6)
-        ref[i] = f6[0]
+        start, dim = int(d.contact.efc_address[i]), int(d.contact.dim[i])
+        rows = 1 if dim == 1 else 2 * (dim - 1)  # a frictionless contact has one row
+        assert 0 <= start and start + rows <= d.nefc, (i, start, rows, d.nefc)
+        ref[i] = efc_force[start:start + rows].sum()
     m_mask = np.asarray(mask)
     # mjx.get_data keeps only the contacts with dist <= 0, in MJX's order.
     active = np.asarray(one._impl.contact.dist) <= 0
