@@ -113,11 +113,12 @@ def test_normal_forces_match_mujoco(task, resting):
     engine_support.c): the normal force of contact i is the sum of its 2(dim − 1) pyramid-edge
     forces ``efc_force[efc_address : efc_address + 2(dim − 1)]`` (one row if dim = 1), read
     here from the MjData that ``mjx.get_data`` builds (MuJoCo's row layout, after it drops
-    MJX's inactive rows). It is
-    summed in NumPy, with the rows' bounds checked, rather than by calling ``mj_contactForce``:
-    in one CI run (2026-12-16, two pytest-xdist processes) that call returned −2.5e180 for one
-    of the three contacts, an out-of-range or uninitialised read that 300 repeats in one process
-    did not reproduce.
+    MJX's inactive rows). It is summed in NumPy, with the rows' bounds checked, rather than by
+    calling ``mj_contactForce``: in one CI run (2026-12-16, two pytest-xdist processes) that
+    call returned −2.5e180 for one of the three contacts, an out-of-range or uninitialised read
+    that 300 repeats in one process did not reproduce. (The Python binding of
+    ``mju_decodePyramid`` is no substitute: it takes dim from ``mu``'s size, so a condim-3
+    contact cannot be decoded with its 4 rows.)
     """
     _, last, _ = resting
     one = jax.tree.map(lambda x: x[0], last.pipeline_state)
