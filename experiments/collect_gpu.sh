@@ -12,13 +12,13 @@ tar xzf "$src/runs.tar.gz" -C "$dest"
 cp "$src"/gpu.txt "$src"/evidence_log.txt "$dest"/ 2>/dev/null || true
 mapfile -t found < <(find "$dest" -path '*/checkpoints' -prune -o -name config.json -path '*/run/*' -printf '%h\n' | sort)
 runs=("${found[@]}" "$@")
-# "ALGO SWEPT" of a run directory, from its config.json
-describe() { python -c "import json,sys; c = json.load(open(sys.argv[1] + '/config.json')); print(c['algo'], bool(c['sweep']))" "$1"; }
+# "ALGO SWEEP_KEY" of a run directory (SWEEP_KEY "-" when not swept), from its config.json
+describe() { python -c "import json,sys; c = json.load(open(sys.argv[1] + '/config.json')); print(c['algo'], (c['sweep'] or {}).get('key', '-'))" "$1"; }
 meta=(); cmp=(); delta=(); single=()
 for r in "${runs[@]}"; do
   read -r a swept <<<"$(describe "$r")"
-  if [[ $swept == True ]]; then delta+=("$r"); continue; fi
-  single+=("$r")
+  if [[ $swept == delta ]]; then delta+=("$r"); continue; fi
+  single+=("$r")  # unswept, or a sweep whose values are registered algorithms (jsrl/variants.py)
   [[ " sac_lag rcpo_sac rcpo_meta_sac meta_sac_lag meta_sac_lag_nl " == *" $a "* ]] && meta+=("$r")
   [[ " sorl asorl sac_c sac_lag " == *" $a "* ]] && cmp+=("$r")
 done

@@ -4,7 +4,9 @@
 # 1 update per env step, so say so with the results).
 #   bash experiments/gpu_call.sh TIME_S ENV:ALGO[:SEEDS] ... [-- extra jsrl.run args]
 # SEEDS defaults to 5. "ENV:sorl_delta" is the Fig. 4.2 sweep on ENV (3 seeds × Δ ∈ {-100, 50,
-# 300, 500}, one vmapped program). Each run lives in EVIDENCE_ROOT/ENV/ALGO/run, so the same
+# 300, 500}, one vmapped program; its Δ = 50 runs are sorl at its default Δ). "ENV:meta_sac_lag_pair"
+# is meta_sac_lag and meta_sac_lag_nl in one vmapped program (--sweep epsilon_nl_weight=0,1; the
+# tables label its halves by those names): a card runs it for about the time of one of them. Each run lives in EVIDENCE_ROOT/ENV/ALGO/run, so the same
 # command again on the same warm machine resumes every unfinished run (give the device call
 # TIME_S + 75 s). STEPS (default 300000) is the length of every run. A run's folder is named by
 # ENV/ALGO only: runs with other "--" args need their own EVIDENCE_ROOT, or they would resume these.
@@ -29,6 +31,8 @@ while [[ $# -gt 0 && $1 != -- ]]; do
   if [[ -z $algo ]]; then echo "error: $item: expected ENV:ALGO[:SEEDS]" >&2; exit 2; fi
   if [[ $algo == sorl_delta ]]; then
     specs+=("$env/sorl_delta --algo sorl --env $env --seeds ${seeds:-3} --sweep delta=-100,50,300,500 $common")
+  elif [[ $algo == meta_sac_lag_pair ]]; then
+    specs+=("$env/$algo --algo meta_sac_lag --env $env --seeds ${seeds:-5} --sweep epsilon_nl_weight=0,1 $common")
   else
     specs+=("$env/$algo --algo $algo --env $env --seeds ${seeds:-5} $common")
   fi

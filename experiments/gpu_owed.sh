@@ -14,9 +14,8 @@
 set -u
 case ${1:?GROUP (A, B or C)} in
   A) runs=(walker_velocity:rcpo_sac walker_velocity:rcpo_meta_sac walker_velocity:meta_sac_lag_nl
-           walker_velocity:sorl) ;;
-  B) runs=(hopper_velocity:meta_sac_lag hopper_velocity:meta_sac_lag_nl hopper_velocity:asorl) ;;
-  C) runs=(walker_velocity:asorl walker_velocity:sorl_delta ant_velocity:sorl_delta) ;;
-  *) echo "error: group $1: expected A, B or C" >&2; exit 2 ;;
+           hopper_velocity:meta_sac_lag_pair) ;;
+  B) runs=(walker_velocity:sorl_delta:5 walker_velocity:asorl hopper_velocity:asorl ant_velocity:sorl_delta) ;;
+  *) echo "error: group $1: expected A or B" >&2; exit 2 ;;
 esac
 exec bash "$(dirname "$0")/gpu_call.sh" "${2:?TIME_S}" "${runs[@]}" "${@:3}"  # e.g. -- --set k=v

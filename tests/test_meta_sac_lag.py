@@ -225,6 +225,30 @@ def test_nu_copy_stop_gradient(problems):
     assert _rel(n["attached"], n["fd_moving"]) <= 1e-4, n
 
 
+def test_epsilon_objective_weight_selects_and_blends(problems):
+    """J_ε with the weight w as a traced number: w = 0 / 1 *is* Eq. 3.5 / Eq. 3.9 (value and
+    ∇_ε through the inner step, bit for bit up to round-off), and w = 0.3 is the blend
+    0.7 J_ε + 0.3 J_ε^nl, gradient included (the leaf meta_sac_lag and _nl share)."""
+    nets, inp = problems["rmsprop"]
+
+    @jax.jit
+    def numbers(inp, eps, w):
+        f = lambda objective: jax.value_and_grad(
+            lambda e: msl.epsilon_objective(e, ALPHA, inp, nets, "rmsprop", objective)[0])(eps)
+        return {"lin": f("linear"), "nl": f("nonlinear"), "w": jax.vmap(f)(w)}
+
+    with jax.enable_x64(True):
+        n = jax.device_get(numbers(inp, jnp.asarray(EPS), jnp.asarray([0.0, 1.0, 0.3])))
+    (j_lin, g_lin), (j_nl, g_nl), (j_w, g_w) = n["lin"], n["nl"], n["w"]
+    assert abs(g_lin) > 1e-8 and abs(g_nl) > 1e-8 and _rel(g_lin, g_nl) > 1e-2  # two different objectives
+    for i, (j, g) in enumerate([(j_lin, g_lin), (j_nl, g_nl)]):
+        assert _rel(j_w[i], j) <= 1e-12 and _rel(g_w[i], g) <= 1e-12, (i, j_w[i], j, g_w[i], g)
+    assert _rel(j_w[2], 0.7 * j_lin + 0.3 * j_nl) <= 1e-12
+    assert _rel(g_w[2], 0.7 * g_lin + 0.3 * g_nl) <= 1e-10
+    with pytest.raises(ValueError, match="unknown epsilon objective"):
+        msl.meta_objective_epsilon(nets, inp.actor, inp.nu, inp.critics, inp.meta_obs, inp.meta_key, "quadratic")
+
+
 # --- the fused meta step (one inner-step forward pass) vs the reference -----
 
 FUSED_CASES = [(i, o) for i in ("rmsprop", "sgd") for o in ("linear", "nonlinear")]
@@ -297,12 +321,16 @@ def _float64(tree):
 
 @pytest.mark.parametrize("inner,objective", FUSED_CASES)
 def test_update_uses_fused_meta_gradients(inner, objective):
-    """End to end in float64: ``update``'s ε/α gradients and new state equal the two-pass reference."""
+    """End to end in float64: ``update``'s ε/α gradients and new state equal the two-pass reference.
+
+    ``update`` runs as the agents run it (``objective=None``): the ε objective comes from the
+    ``epsilon_nl_weight`` leaf (0 or 1), the reference uses the named objective alone.
+    """
     n, cap = 32, 64
     with jax.enable_x64(True):
         nets = sac.make_nets(NetConfig(hidden=(8,)), Spec(OBS, ACT))
         hp = dict(msl.META_HPARAMS, actor_lr=0.05, nu_lr=0.5, nu0=1.0, epsilon0=EPS, alpha0=ALPHA,
-                  epsilon_lr=EPS_LR)
+                  epsilon_lr=EPS_LR, epsilon_nl_weight=msl.EPSILON_OBJECTIVES[objective])
         ks = jax.random.split(jax.random.PRNGKey(11), 7)
         tr = {"obs": jax.random.normal(ks[0], (n, OBS), jnp.float64),
               "action": jax.random.uniform(ks[1], (n, ACT), jnp.float64, -1, 1),
@@ -318,7 +346,7 @@ def test_update_uses_fused_meta_gradients(inner, objective):
 
         @jax.jit
         def numbers(state, key):
-            new, metrics = msl.update(state, buffers, key, nets, BATCH, inner, objective)
+            new, metrics = msl.update(state, buffers, key, nets, BATCH, inner)
             # The reference: update's own sampling and critic step, then the two-pass meta-gradients.
             k_batch, k_cost, k_critic, k_meta = jax.random.split(key, 4)
             batch = ring_sample(buffers.main, k_batch, BATCH)
@@ -389,6 +417,24 @@ def test_registry_names_the_variants():
     assert ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).routing.main_keeps_violations is False
     keep = ALGOS["meta_sac_lag_keep"][0](NetConfig(), Spec(1, 1))
     assert keep.routing.main_keeps_violations is True and keep.hparams == ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).hparams
+
+
+def test_sweep_aliases_are_the_registered_algorithms():
+    """Each alias of jsrl.variants (a sweep value that tables label as another algorithm) is
+    that algorithm: the base's hyperparameters with the one leaf set, on every task."""
+    from jsrl.config import TASK_ALGO_HPARAMS, TASK_HPARAMS, default_hparams
+    from jsrl.variants import SWEEP_ALIASES, method_label
+
+    assert method_label("meta_sac_lag", "epsilon_nl_weight", 1) == "meta_sac_lag_nl"
+    assert method_label("meta_sac_lag", "epsilon_nl_weight", 0.5) == "meta_sac_lag epsilon_nl_weight=0.5"
+    assert method_label("sorl", "delta", 50.0) == "sorl delta=50" and method_label("sorl", None, None) == "sorl"
+    for base, keys in SWEEP_ALIASES.items():
+        for key, values in keys.items():
+            for value, alias in values.items():
+                for env in (None, *TASK_HPARAMS, *(e for e, _ in TASK_ALGO_HPARAMS)):
+                    assert default_hparams(alias, env) == {**default_hparams(base, env), key: value}, (alias, env)
+                a, b = (ALGOS[n][0](NetConfig(hidden=(4,)), Spec(OBS, ACT)) for n in (base, alias))
+                assert a.routing == b.routing  # and the update is the same function of the leaves
 
 
 # The Meta SAC-Lag variants differ from the trained agent only in static

@@ -13,7 +13,13 @@ One update, in the order of Algorithm 1 (lines 12-20):
 3. **ε step** on a resampled batch B' ⊂ D:
    ε' = ε + β_ε ∇_ε J_ε(π_φ'(ε))  with J_ε = E_B'[ν'_copy Q_c − Q_r]  (Eq. 3.5),
    bounded below by ``epsilon_min`` (default −∞: the thesis does not bound ε),
-   or the nonlinear J_ε^nl of Eq. 3.9 (``meta_sac_lag_nl``). ν'_copy is
+   or the nonlinear J_ε^nl of Eq. 3.9 (``meta_sac_lag_nl``): the objective is
+   (1 − w) J_ε + w J_ε^nl with w = ``epsilon_nl_weight`` a hyperparameter *leaf*
+   (0 for ``meta_sac_lag``, 1 for ``meta_sac_lag_nl``), so both variants are one
+   compiled program and ``--sweep epsilon_nl_weight=0,1`` trains them side by side
+   in one vmapped run (the GPU runs a vmapped program's runs for nearly the cost
+   of one). At w ∈ {0, 1} the blend is exactly the one objective: the other
+   term is multiplied by 0 and both are finite. ν'_copy is
    ``stop_gradient(ν')`` *inside J_ε only*: φ' still depends on ε through ν'
    and through the Lagrangian, and that path is differentiated.
 4. **α step** on initial states s₀ ∼ D₀ with the deterministic action:
@@ -73,6 +79,7 @@ META_HPARAMS = {
     # below: |∇_α J_α| ≈ 0.3 and |∇_ε J_ε| ≈ 1e-7 (it carries the factor β_νβ_φ
     # of Eq. 3.19), so each can cross its range in ~1e4-1e5 updates.
     "epsilon_lr": 100.0,  # β_ε (Eq. 3.4): ascent step on J_ε
+    "epsilon_nl_weight": 0.0,  # w: ε objective (1 − w) J_ε (Eq. 3.5) + w J_ε^nl (Eq. 3.9); 1 for meta_sac_lag_nl
     # The thesis does not bound ε. Below 0, E[Q_c] ≤ ε cannot hold (Q_c ≥ 0) and the dual step
     # raises ν every update; on hopper/walker both ε objectives take ε there (README). A floor
     # of 0 keeps the constraint feasible; -inf (default) is the thesis' unbounded ε.
@@ -151,21 +158,30 @@ def inner_step(nets, actor, actor_opt, nu, epsilon, alpha, critics: Critics, obs
     return actor_new, opt_new, nu_new, {"actor_loss": value, "logp": logp, "qc_policy": qc_now}
 
 
-def meta_objective_epsilon(nets, actor_new, nu_new, critics: Critics, meta_obs, meta_key,
-                           objective: str = "linear", detach_nu: bool = True):
-    """J_ε(π_φ') on B' with a ~ π_φ': Eq. 3.5 (``"linear"``) or Eq. 3.9 (``"nonlinear"``).
+EPSILON_OBJECTIVES = {"linear": 0.0, "nonlinear": 1.0}  # name -> J_ε^nl weight w
 
-    ``detach_nu`` is ν'_copy = stop_gradient(ν') (Eq. 3.5); turning it off is for
-    tests only.
+
+def meta_objective_epsilon(nets, actor_new, nu_new, critics: Critics, meta_obs, meta_key,
+                           objective="linear", detach_nu: bool = True):
+    """J_ε(π_φ') on B' with a ~ π_φ': Eq. 3.5 (``"linear"``), Eq. 3.9 (``"nonlinear"``) or their blend.
+
+    ``objective`` is a name or the weight w (a number or traced scalar, e.g. the
+    ``epsilon_nl_weight`` leaf) of E_B'[(1 − w)(ν'_copy Q_c − Q_r) + w J^nl(Q_r, Q_c)],
+    J^nl = Q_r Q_c if Q_r < 0 else Q_r (1 − Q_c) (Eq. 3.9). A name computes its term
+    alone. ``detach_nu`` is ν'_copy = stop_gradient(ν') (Eq. 3.5); turning it off is
+    for tests only.
     """
+    if isinstance(objective, str) and objective not in EPSILON_OBJECTIVES:
+        raise ValueError(f"unknown epsilon objective {objective!r}; expected one of "
+                         f"{sorted(EPSILON_OBJECTIVES)} or a weight")
     a, _ = sac.policy_sample(nets, actor_new, meta_obs, meta_key)
     q, qc = q_values(nets, critics, meta_obs, a)
-    if objective == "linear":
-        nu_copy = jax.lax.stop_gradient(nu_new) if detach_nu else nu_new
-        return jnp.mean(nu_copy * qc - q)
-    if objective == "nonlinear":
-        return jnp.mean(jnp.where(q < 0, q * qc, q * (1.0 - qc)))
-    raise ValueError(f"unknown epsilon objective {objective!r}")
+    nu_copy = jax.lax.stop_gradient(nu_new) if detach_nu else nu_new
+    linear = nu_copy * qc - q
+    nonlinear = jnp.where(q < 0, q * qc, q * (1.0 - qc))
+    if isinstance(objective, str):
+        return jnp.mean(linear if objective == "linear" else nonlinear)
+    return jnp.mean((1.0 - objective) * linear + objective * nonlinear)
 
 
 def meta_objective_alpha(nets, actor_new, nu_new, epsilon_new, critics: Critics, init_obs):
@@ -271,10 +287,12 @@ def init_meta(nets, key, spec: Spec, hp: dict, inner: str, epsilon_key: str = "e
 
 
 def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_size: int,
-           inner: str = "rmsprop", objective: str = "linear"):
+           inner: str = "rmsprop", objective=None):
     """One Meta SAC-Lag update (Algorithm 1 lines 12-20); pure, jit/vmap-able.
 
-    ``nets``, ``batch_size``, ``inner`` and ``objective`` are static.
+    ``nets``, ``batch_size`` and ``inner`` are static. ``objective`` None (what the
+    agents run) takes the ε objective from the ``epsilon_nl_weight`` leaf; a name or
+    weight fixes it (:func:`meta_objective_epsilon`).
     """
     k_batch, k_cost, k_critic, k_meta = jax.random.split(key, 4)
     batch = ring_sample(buffers.main, k_batch, batch_size)  # B ⊂ D (line 13)
@@ -284,6 +302,7 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
     hp = state.hp
     alpha = jnp.exp(state.log_alpha)
 
+    objective = hp["epsilon_nl_weight"] if objective is None else objective
     m = meta_step(state.epsilon, alpha, inp, nets, hp["epsilon_lr"], inner, objective,
                   epsilon_min=hp["epsilon_min"])
     alpha_new = clip_alpha(alpha + hp["alpha_lr"] * m.alpha_grad, hp)
@@ -299,7 +318,11 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
 def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
                       objective: str = "linear", name: str = "meta_sac_lag",
                       main_keeps_violations: bool = False) -> Agent:
-    """Meta SAC-Lag; ``inner``, ``objective`` and the routing are static (one registry name each).
+    """Meta SAC-Lag; ``inner`` and the routing are static (one registry name each).
+
+    ``objective`` ("linear" or "nonlinear") is only the default of the ``epsilon_nl_weight``
+    leaf (0 or 1), so ``meta_sac_lag`` and ``meta_sac_lag_nl`` are the same program and a
+    sweep of that leaf trains both at once.
 
     ``main_keeps_violations=True`` (``meta_sac_lag_keep``) also stores violating
     transitions in D, so the reward critic sees that a violation ends the episode.
@@ -310,16 +333,19 @@ def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
     """
     if inner not in INNER_OPTIMIZERS:
         raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
+    if objective not in EPSILON_OBJECTIVES:
+        raise ValueError(f"epsilon objective must be one of {sorted(EPSILON_OBJECTIVES)}, got {objective!r}")
     nets = sac.make_nets(cfg, spec)
 
     def init(key, spec_, hp):
         return init_meta(nets, key, spec_, hp, inner)
 
     def agent_update(state: sac.SACState, buffers: Buffers, key):
-        return update(state, buffers, key, nets, cfg.batch_size, inner, objective)
+        return update(state, buffers, key, nets, cfg.batch_size, inner)  # ε objective from the leaf
 
+    hparams = dict(META_HPARAMS, epsilon_nl_weight=EPSILON_OBJECTIVES[objective])
     return Agent(name, init, sac.make_act(nets), agent_update, Routing(main_keeps_violations=main_keeps_violations),
-                 dict(META_HPARAMS), sac.common_scalars)
+                 hparams, sac.common_scalars)
 
 
 def make_meta_sac_lag_sgd(cfg: sac.NetConfig, spec: Spec) -> Agent:

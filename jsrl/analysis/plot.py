@@ -22,6 +22,7 @@ import numpy as np
 
 from jsrl.analysis.layouts import LAYOUTS
 from jsrl.analysis.tables import RunDirError, check_run_dir
+from jsrl.variants import method_label
 
 PANELS = [
     ("episode_return", "training episode return"),
@@ -42,7 +43,7 @@ def load_curves(run_dir: str) -> dict:
     by_group: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(dict)))
     with open(os.path.join(run_dir, "metrics.csv"), newline="") as f:
         for row in csv.DictReader(f):
-            group = f"{cfg['algo']} {sweep_key}={row[sweep_key]}" if sweep_key else cfg["algo"]
+            group = method_label(cfg["algo"], sweep_key, float(row[sweep_key]) if sweep_key else None)
             step = int(row["env_steps"])
             for metric, _ in PANELS:
                 if row.get(metric) not in (None, ""):

@@ -48,6 +48,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from jsrl.variants import method_label
+
 DEFAULT_LAST_K = 5
 
 
@@ -71,10 +73,6 @@ def _num(text) -> float:
         return math.nan
 
 
-def fmt_value(v) -> str:
-    return f"{float(v):g}"
-
-
 @dataclass
 class Run:
     """One (sweep value, seed) run of a run directory with its rows sorted by ``env_steps``."""
@@ -92,9 +90,10 @@ class Run:
 
     @property
     def label(self) -> str:
-        if self.sweep_key is None:
-            return self.algo
-        return f"{self.algo} {self.sweep_key}={fmt_value(self.sweep_value)}"
+        """The method: the algorithm, or "algo key=value" for a sweep value, or the registered
+        algorithm that value *is* (``jsrl.variants``: meta_sac_lag at epsilon_nl_weight=1 is
+        meta_sac_lag_nl), so it pools with that algorithm's own runs."""
+        return method_label(self.algo, self.sweep_key, self.sweep_value)
 
     def column(self, name: str) -> str:
         """The column holding the logged value of ``name``; a swept name's state is ``<name>_value``."""

@@ -1,0 +1,23 @@
+"""Registered algorithms that are another algorithm with one hyperparameter set: method names of sweeps.
+
+A run of ``--algo BASE --sweep KEY=v1,v2`` whose value v is listed here *is* the named
+algorithm (same compiled program, that leaf set to v), so tables and figures label it by
+that name and pool it with the algorithm's own run directories. Kept free of imports so
+the analysis CLIs can read it without loading JAX.
+"""
+
+from __future__ import annotations
+
+# base algorithm -> swept hyperparameter -> value -> registered algorithm it equals
+SWEEP_ALIASES: dict[str, dict[str, dict[float, str]]] = {
+    # Meta SAC-Lag's ε objective weight (jsrl/agents/meta_sac_lag.py): 0 is Eq. 3.5, 1 is Eq. 3.9.
+    "meta_sac_lag": {"epsilon_nl_weight": {0.0: "meta_sac_lag", 1.0: "meta_sac_lag_nl"}},
+}
+
+
+def method_label(algo: str, sweep_key: str | None, value) -> str:
+    """The method name of a run: ``algo``, the alias of (algo, key = value), or ``"algo key=value"``."""
+    if sweep_key is None:
+        return algo
+    alias = SWEEP_ALIASES.get(algo, {}).get(sweep_key, {}).get(float(value))
+    return alias if alias is not None else f"{algo} {sweep_key}={float(value):g}"
