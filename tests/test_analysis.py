@@ -148,6 +148,26 @@ def test_a_run_cut_short_is_marked_with_the_step_of_its_last_evaluation(tmp_path
     assert "| walker_velocity | 7.00 ± 2.00† |" in md.replace("**", "") and "† stopped before" in md
 
 
+def test_a_sweep_of_registered_variants_is_labelled_and_pooled_by_their_names(tmp_path):
+    """meta_sac_lag swept over epsilon_nl_weight = 0, 1 is meta_sac_lag and meta_sac_lag_nl
+    (jsrl.variants): its halves get those names and pool with those algorithms' own runs;
+    a value that is no registered algorithm keeps the "algo key=value" name."""
+    runs = [({"run": 2 * j + i, "seed": i, "epsilon_nl_weight": w},
+             chunks([2] * 3, [0] * 3, [1.0] * 3, {2: (10.0 * (j + 1) + i, 0.0)}))
+            for j, w in enumerate((0.0, 1.0, 0.5)) for i in range(2)]
+    pair = write_run_dir(tmp_path / "pair", "meta_sac_lag", "hopper_velocity", runs,
+                         sweep=("epsilon_nl_weight", (0.0, 1.0, 0.5)))
+    nl = write_run_dir(tmp_path / "nl", "meta_sac_lag_nl", "hopper_velocity", [
+        ({"run": 0, "seed": 0}, chunks([2] * 3, [0] * 3, [1.0] * 3, {2: (26.0, 0.0)}))])
+    t = tables.build_table([pair, nl])
+    assert [r["method"] for r in t["rows"]] == ["meta_sac_lag", "meta_sac_lag_nl",
+                                                "meta_sac_lag epsilon_nl_weight=0.5"]
+    assert _row(t, "hopper_velocity", "meta_sac_lag")["J_r"] == pytest.approx({"mean": 10.5, "std": 0.5, "n": 2})
+    pooled = _row(t, "hopper_velocity", "meta_sac_lag_nl")  # seeds 20, 21 of the sweep and 26 of its own run
+    assert pooled["J_r"]["n"] == 3 and pooled["J_r"]["mean"] == pytest.approx(67.0 / 3)
+    assert set(plot.load_curves(pair)) == {"meta_sac_lag", "meta_sac_lag_nl", "meta_sac_lag epsilon_nl_weight=0.5"}
+
+
 def test_fallback_without_episode_columns(tmp_path):
     rates = [{"violation_rate": v, "episode_return": 1.0, "cum_violations": 3, "eval_return": None} for v in (0.1, 0.3, 0.5)]
     rates[-1]["eval_return"] = 7.0
