@@ -62,6 +62,17 @@ def test_corrupt_resume_directory(tmp_path, capsys):
     assert code == 2 and len(err) == 1 and "corrupt" in err[0]
 
 
+def test_resume_of_a_run_with_other_hyperparameters_is_refused(tmp_path, capsys):
+    """A run directory written by a jsrl whose meta_sac_lag had no epsilon_nl_weight leaf."""
+    cfg = config.build_config("meta_sac_lag", "point_hazard", 1, [], None).to_json()
+    del cfg["hparams"]["epsilon_nl_weight"]
+    cfg["hparams"]["old_knob"] = 1.0
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    code, err = _err(capsys, ["--resume", str(tmp_path)])
+    assert code == 2 and len(err) == 1, err
+    assert "missing epsilon_nl_weight; unknown old_knob" in err[0] and "another jsrl version" in err[0]
+
+
 def test_help_lists_every_algorithm_and_task(capsys):
     from jsrl.envs import ENV_NAMES
 

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jsrl.agents.base import Spec
-from jsrl.config import ALGOS, ConfigError, RunConfig, dump
+from jsrl.config import ALGOS, ConfigError, RunConfig, default_hparams, dump
 from jsrl.train import checkpoint as ckpt
 from jsrl.train import sharding
 from jsrl.train.logging import MetricsWriter, Progress
@@ -289,6 +289,15 @@ def load_run_config(run_dir: str) -> RunConfig:
         raise ConfigError(f"--resume {run_dir}: config.json is corrupt ({type(e).__name__}: {e})") from None
     if cfg.algo not in ALGOS:
         raise ConfigError(f"--resume {run_dir}: unknown algorithm {cfg.algo!r} in config.json")
+    # A run started by a jsrl whose algorithm had other hyperparameters (e.g. before
+    # meta_sac_lag's epsilon_nl_weight leaf) has a state this version cannot load or update.
+    expected, stored = set(default_hparams(cfg.algo)), set(cfg.hparams)
+    if expected != stored:
+        diff = "; ".join(part for part in (
+            f"missing {', '.join(sorted(expected - stored))}" if expected - stored else "",
+            f"unknown {', '.join(sorted(stored - expected))}" if stored - expected else "") if part)
+        raise ConfigError(f"--resume {run_dir}: its {cfg.algo} hyperparameters are not this version's ({diff}); "
+                          "it was started by another jsrl version, so resume it with that one")
     if ckpt.latest_step(os.path.join(run_dir, "checkpoints")) is None:
         raise ConfigError(f"--resume {run_dir}: no complete checkpoint to resume from")
     return cfg
