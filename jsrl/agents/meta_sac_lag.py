@@ -18,8 +18,9 @@ One update, in the order of Algorithm 1 (lines 12-20):
    (0 for ``meta_sac_lag``, 1 for ``meta_sac_lag_nl``), so both variants are one
    compiled program and ``--sweep epsilon_nl_weight=0,1`` trains them side by side
    in one vmapped run (the GPU runs a vmapped program's runs for nearly the cost
-   of one). At w ∈ {0, 1} the blend is exactly the one objective: the other
-   term is multiplied by 0 and both are finite. ν'_copy is
+   of one). At w ∈ {0, 1} the blend is the one objective to round-off (the
+   other term, finite, is multiplied by 0); computing both terms costs only a
+   few elementwise ops on values J_ε already has. ν'_copy is
    ``stop_gradient(ν')`` *inside J_ε only*: φ' still depends on ε through ν'
    and through the Lagrangian, and that path is differentiated.
 4. **α step** on initial states s₀ ∼ D₀ with the deterministic action:
