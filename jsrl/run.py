@@ -67,6 +67,18 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def config_from_args(args: argparse.Namespace):
+    """The RunConfig of a new run from parsed arguments; ConfigError on bad input."""
+    if not args.algo or not args.env:
+        raise ConfigError("--algo and --env are required (or --resume DIR)")
+    from jsrl.envs import ENV_NAMES
+
+    return build_config(
+        args.algo, args.env, args.seeds, args.set, args.sweep, env_names=ENV_NAMES,
+        total_steps=args.steps, num_envs=args.num_envs, backend=args.backend,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     try:
@@ -79,15 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume:
             cfg = runner.load_run_config(args.resume)
             return runner.run(cfg, run_dir=args.resume, resume=True, devices=args.devices)
-        if not args.algo or not args.env:
-            raise ConfigError("--algo and --env are required (or --resume DIR)")
-        from jsrl.envs import ENV_NAMES
-
-        cfg = build_config(
-            args.algo, args.env, args.seeds, args.set, args.sweep, env_names=ENV_NAMES,
-            total_steps=args.steps, num_envs=args.num_envs, backend=args.backend,
-        )
-        return runner.run(cfg, run_dir=args.out, devices=args.devices)
+        return runner.run(config_from_args(args), run_dir=args.out, devices=args.devices)
     except ConfigError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2

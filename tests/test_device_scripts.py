@@ -12,9 +12,7 @@ import subprocess
 
 import pytest
 
-from jsrl.config import build_config
-from jsrl.envs import ENV_NAMES
-from jsrl.run import make_parser
+from jsrl.run import config_from_args, make_parser
 from jsrl.variants import method_label
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -48,9 +46,7 @@ def test_owed_group_builds_the_runs_the_issues_need(group, tmp_path):
     delivered = {}
     for argv in _commands(group, tmp_path):
         assert argv[:2] == ["-m", "jsrl.run"], argv
-        args = make_parser().parse_args(argv[2:])
-        cfg = build_config(args.algo, args.env, args.seeds, args.set, args.sweep, env_names=ENV_NAMES,
-                           total_steps=args.steps, num_envs=args.num_envs, backend=args.backend)
+        cfg = config_from_args(make_parser().parse_args(argv[2:]))
         # the setting the READMEs state for these runs: 16 envs x 4 updates per iteration, mjx_fast
         assert cfg.loop.total_steps >= 300_000 and cfg.loop.num_envs == 16 and cfg.loop.updates_per_iter == 4
         assert cfg.options.backend == "mjx_fast", cfg.options
