@@ -227,7 +227,7 @@ def test_nu_copy_stop_gradient(problems):
 
 def test_epsilon_objective_weight_selects_and_blends(problems):
     """J_ε with the weight w as a traced number: w = 0 / 1 *is* Eq. 3.5 / Eq. 3.9 (value and
-    ∇_ε through the inner step, bit for bit up to round-off), and w = 0.3 is the blend
+    ∇_ε through the inner step, to round-off), and w = 0.3 is the blend
     0.7 J_ε + 0.3 J_ε^nl, gradient included (the leaf meta_sac_lag and _nl share)."""
     nets, inp = problems["rmsprop"]
 
@@ -434,7 +434,7 @@ def test_sweep_aliases_are_the_registered_algorithms():
                 for env in (None, *TASK_HPARAMS, *(e for e, _ in TASK_ALGO_HPARAMS)):
                     assert default_hparams(alias, env) == {**default_hparams(base, env), key: value}, (alias, env)
                 a, b = (ALGOS[n][0](NetConfig(hidden=(4,)), Spec(OBS, ACT)) for n in (base, alias))
-                assert a.routing == b.routing  # and the update is the same function of the leaves
+                assert a.routing == b.routing  # the update is one factory's, so only the leaves differ
 
 
 # The Meta SAC-Lag variants differ from the trained agent only in static
