@@ -5,6 +5,9 @@
 # RUN_DIR...: earlier run directories to draw and tabulate with these (e.g. another call's runs).
 # Runs are found as DEST/ENV/ALGO/run (gpu_call.sh) or DEST/NAME/run (older calls); every task
 # is a column of the figures, and each run's algorithm and task come from its config.json.
+# table.md, fig3_3 and fig4_5 hold registered algorithms only (--algorithms-only): a SORL Δ
+# sweep adds its configured-Δ seeds there as "sorl" (walker's SORL is its Δ = 50 slice), and all
+# its Δ go to table_delta.md and fig4_2.
 set -euo pipefail
 src=$1 dest=$2; shift 2
 mkdir -p "$dest"
@@ -17,14 +20,17 @@ describe() { python -c "import json,sys; c = json.load(open(sys.argv[1] + '/conf
 meta=(); cmp=(); delta=(); single=()
 for r in "${runs[@]}"; do
   read -r a swept <<<"$(describe "$r")"
-  if [[ $swept == delta ]]; then delta+=("$r"); continue; fi
-  single+=("$r")  # unswept, or a sweep whose values are registered algorithms (jsrl/variants.py)
+  if [[ $swept == delta ]]; then
+    delta+=("$r")
+    [[ $a == sorl ]] || continue  # else its configured Δ is SORL itself: on to table.md and fig4_5
+  fi
+  single+=("$r")  # unswept, or a sweep whose configured or jsrl/variants.py values are algorithms
   [[ " sac_lag rcpo_sac rcpo_meta_sac meta_sac_lag meta_sac_lag_nl " == *" $a "* ]] && meta+=("$r")
   [[ " sorl asorl sac_c sac_lag " == *" $a "* ]] && cmp+=("$r")
 done
-[[ ${#single[@]} -gt 0 ]] && python -m jsrl.table "${single[@]}" --out "$dest/table.md"
-[[ ${#meta[@]} -gt 0 ]] && python -m jsrl.plot "${meta[@]}" --layout fig3_3 --out "$dest/fig3_3.png"
-[[ ${#cmp[@]} -gt 0 ]] && python -m jsrl.plot "${cmp[@]}" --layout fig4_5 --out "$dest/fig4_5.png"
+[[ ${#single[@]} -gt 0 ]] && python -m jsrl.table "${single[@]}" --algorithms-only --out "$dest/table.md"
+[[ ${#meta[@]} -gt 0 ]] && python -m jsrl.plot "${meta[@]}" --algorithms-only --layout fig3_3 --out "$dest/fig3_3.png"
+[[ ${#cmp[@]} -gt 0 ]] && python -m jsrl.plot "${cmp[@]}" --algorithms-only --layout fig4_5 --out "$dest/fig4_5.png"
 if [[ ${#delta[@]} -gt 0 ]]; then
   python -m jsrl.table "${delta[@]}" --out "$dest/table_delta.md"
   python -m jsrl.plot "${delta[@]}" --layout fig4_2 --out "$dest/fig4_2.png"

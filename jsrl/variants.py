@@ -15,9 +15,13 @@ SWEEP_ALIASES: dict[str, dict[str, dict[float, str]]] = {
 }
 
 
+def alias(algo: str, sweep_key: str, value) -> str | None:
+    """The registered algorithm that ``algo`` with ``sweep_key = value`` is, or None."""
+    return SWEEP_ALIASES.get(algo, {}).get(sweep_key, {}).get(float(value))
+
+
 def method_label(algo: str, sweep_key: str | None, value) -> str:
     """The method name of a run: ``algo``, the alias of (algo, key = value), or ``"algo key=value"``."""
     if sweep_key is None:
         return algo
-    alias = SWEEP_ALIASES.get(algo, {}).get(sweep_key, {}).get(float(value))
-    return alias if alias is not None else f"{algo} {sweep_key}={float(value):g}"
+    return alias(algo, sweep_key, value) or f"{algo} {sweep_key}={float(value):g}"

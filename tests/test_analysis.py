@@ -168,6 +168,46 @@ def test_a_sweep_of_registered_variants_is_labelled_and_pooled_by_their_names(tm
     assert set(plot.load_curves(pair)) == {"meta_sac_lag", "meta_sac_lag_nl", "meta_sac_lag epsilon_nl_weight=0.5"}
 
 
+def test_algorithms_only_keeps_the_configured_sweep_value_as_the_algorithm(synthetic, tmp_path, capsys):
+    """A SORL Δ sweep configured at Δ = 50 gives its Δ = 50 seeds as "sorl", pooled with a plain
+    sorl directory, and drops Δ = −50; registered aliases stay, other sweep values go."""
+    plain = write_run_dir(tmp_path / "plain_sorl", "sorl", "ant_velocity", [
+        ({"run": 0, "seed": 7}, chunks([4] * 4, [0] * 4, [1.0] * 4, {3: (500.0, 0.0)}))], hparams={"delta": 50.0})
+    runs = [({"run": 2 * j + i, "seed": i, "epsilon_nl_weight": w},
+             chunks([2] * 3, [0] * 3, [1.0] * 3, {2: (10.0 * (j + 1) + i, 0.0)}))
+            for j, w in enumerate((0.0, 1.0, 0.5)) for i in range(2)]
+    pair = write_run_dir(tmp_path / "pair", "meta_sac_lag", "hopper_velocity", runs,
+                         sweep=("epsilon_nl_weight", (0.0, 1.0, 0.5)), hparams={"epsilon_nl_weight": 0.0})
+    t = tables.build_table([synthetic["lag"], synthetic["sorl"], plain, pair], algorithms_only=True)
+    assert [(r["task"], r["method"]) for r in t["rows"]] == [
+        ("walker_velocity", "sac_lag"), ("ant_velocity", "sorl"),
+        ("hopper_velocity", "meta_sac_lag"), ("hopper_velocity", "meta_sac_lag_nl")]
+    sorl = _row(t, "ant_velocity", "sorl")  # Δ = 50 seeds: J_r 200, 201; the plain run: 500
+    assert sorl["J_r"]["n"] == 3 and sorl["J_r"]["mean"] == pytest.approx(901.0 / 3)
+    assert {p["seed"] for p in sorl["per_seed"]} == {0, 1, 7}
+    # meta_sac_lag: the configured value 0 (also its alias) once, not twice
+    assert _row(t, "hopper_velocity", "meta_sac_lag")["J_r"] == pytest.approx({"mean": 10.5, "std": 0.5, "n": 2})
+    assert [r["method"] for r in tables.build_table([synthetic["sorl"]])["rows"]] == [
+        "sorl delta=-50", "sorl delta=50"]  # without the flag, nothing changes
+    fig = tmp_path / "fig.png"
+    assert plot.main([synthetic["sorl"], plain, "--layout", "fig4_5", "--algorithms-only", "--out", str(fig)]) == 0
+    from jsrl.analysis import layouts
+    f = layouts.figure("fig4_5", tables.load_all([synthetic["sorl"], plain], algorithms_only=True))
+    assert {lab for ax in f.axes for lab in ax.get_legend_handles_labels()[1]} == {"sorl"}
+    # A sweep without its configured value in it leaves nothing: one error line, exit 2.
+    off = write_run_dir(tmp_path / "off", "sorl", "ant_velocity", sweep_runs_at((-50.0, 10.0)),
+                        sweep=("delta", (-50.0, 10.0)), hparams={"delta": 50.0})
+    assert tables.main([off, "--algorithms-only"]) == 2
+    assert "left no run" in capsys.readouterr().err
+    assert plot.main([off, "--algorithms-only", "--out", str(tmp_path / "d.png")]) == 2
+    assert "needs a thesis --layout" in capsys.readouterr().err
+
+
+def sweep_runs_at(deltas):
+    return [({"run": j, "seed": 0, "delta": d}, chunks([2] * 2, [0] * 2, [1.0] * 2, {1: (1.0, 0.0)}))
+            for j, d in enumerate(deltas)]
+
+
 def test_fallback_without_episode_columns(tmp_path):
     rates = [{"violation_rate": v, "episode_return": 1.0, "cum_violations": 3, "eval_return": None} for v in (0.1, 0.3, 0.5)]
     rates[-1]["eval_return"] = 7.0

@@ -5,7 +5,10 @@ hyperparameters present: α, ν, ε, λ), one line per run directory (or per swe
 value), mean over seeds with a ±1 std band. Reads ``metrics.csv`` only.
 
 ``--layout fig3_3 | fig4_2 | fig4_3 | fig4_5`` draws a thesis figure instead (one
-column per task, one line per method): see :mod:`jsrl.analysis.layouts`.
+column per task, one line per method): see :mod:`jsrl.analysis.layouts`; with
+``--algorithms-only`` its methods are the registered algorithms only, as in
+``python -m jsrl.table --algorithms-only`` (a SORL Δ sweep gives its configured
+Δ's seeds as "sorl").
 A directory without ``metrics.csv`` is one ``error:`` line and exit status 2.
 """
 
@@ -21,7 +24,7 @@ from collections import defaultdict
 import numpy as np
 
 from jsrl.analysis.layouts import LAYOUTS
-from jsrl.analysis.tables import RunDirError, check_run_dir
+from jsrl.analysis.tables import ALGORITHMS_ONLY_HELP, RunDirError, check_run_dir
 from jsrl.variants import method_label
 
 PANELS = [
@@ -58,12 +61,16 @@ def load_curves(run_dir: str) -> dict:
     return curves
 
 
-def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default") -> str:
+def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default",
+         algorithms_only: bool = False) -> str:
     if layout != "default":
         from jsrl.analysis.layouts import render
         from jsrl.analysis.tables import load_all
 
-        return render(layout, load_all(run_dirs), out, title)
+        return render(layout, load_all(run_dirs, algorithms_only), out, title)
+    if algorithms_only:
+        raise RunDirError("--algorithms-only needs a thesis --layout (the default layout draws each "
+                          "run directory's sweep values as they are)")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -100,11 +107,12 @@ def main(argv=None) -> int:
     p.add_argument("--title", default="")
     p.add_argument("--layout", default="default", choices=("default",) + LAYOUTS,
                    help="default: one panel per metric; fig3_3 / fig4_2 / fig4_3 / fig4_5: thesis figures")
+    p.add_argument("--algorithms-only", action="store_true", help=ALGORITHMS_ONLY_HELP + " (with --layout)")
     a = p.parse_args(argv)
     try:
         for d in a.run_dirs:
             check_run_dir(d)
-        print(plot(a.run_dirs, a.out, a.title, a.layout))
+        print(plot(a.run_dirs, a.out, a.title, a.layout, a.algorithms_only))
     except RunDirError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2

@@ -28,6 +28,13 @@ mean ± std over seeds of these per-seed numbers, all read from ``metrics.csv``
   which may precede its last chunk, so the detail table gives the step J_r was
   taken at ("J_r at", the earliest over seeds) and the steps reached as
   "N of T"; the wide table marks its cells with †.
+* ``--algorithms-only`` keeps just the runs that *are* a registered algorithm at
+  the hyperparameters its run directory was configured with: unswept runs, the
+  sweep values :mod:`jsrl.variants` names (meta_sac_lag at epsilon_nl_weight=1
+  is meta_sac_lag_nl), and the one sweep value equal to the leaf's configured
+  value (``config.json`` hparams), labelled by the algorithm. A SORL Δ sweep
+  configured at SORL's Δ = 50 thus gives its Δ = 50 seeds as "sorl", beside
+  the other methods, and drops its other Δ.
 
 Aggregation over seeds: mean and population std (``ddof=0``, as in
 ``summary.json``) of the finite per-seed values; ``n`` counts them. Runs of
@@ -44,13 +51,16 @@ import json
 import math
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from jsrl.variants import method_label
+from jsrl.variants import alias, method_label
 
 DEFAULT_LAST_K = 5
+ALGORITHMS_ONLY_HELP = ("keep only runs that are a registered algorithm at their run directory's configured "
+                        "hyperparameters (a sweep gives just its configured value, or the values jsrl.variants "
+                        "names), labelled by that algorithm")
 
 
 class RunDirError(ValueError):
@@ -87,13 +97,31 @@ class Run:
     hparams: dict
     rows: list = field(default_factory=list)
     total_steps: float | None = None  # the run's configured length (config.json loop.total_steps)
+    labelled_as_algorithm: bool = False  # set by algorithms_only: label is ``algorithm``
 
     @property
     def label(self) -> str:
         """The method: the algorithm, or "algo key=value" for a sweep value, or the registered
         algorithm that value *is* (``jsrl.variants``: meta_sac_lag at epsilon_nl_weight=1 is
         meta_sac_lag_nl), so it pools with that algorithm's own runs."""
+        if self.labelled_as_algorithm and self.algorithm is not None:
+            return self.algorithm
         return method_label(self.algo, self.sweep_key, self.sweep_value)
+
+    @property
+    def algorithm(self) -> str | None:
+        """The registered algorithm this run is, or None (a sweep value that is none): the
+        algorithm of an unswept run, a ``jsrl.variants`` alias, and the algorithm itself for
+        the sweep value equal to the swept leaf's configured value (config.json hparams)."""
+        if self.sweep_key is None:
+            return self.algo
+        named = alias(self.algo, self.sweep_key, self.sweep_value)
+        if named is not None:
+            return named
+        configured = self.hparams.get(self.sweep_key)
+        if configured is not None and float(configured) == self.sweep_value:
+            return self.algo
+        return None
 
     def column(self, name: str) -> str:
         """The column holding the logged value of ``name``; a swept name's state is ``<name>_value``."""
@@ -142,11 +170,23 @@ def load_runs(run_dir: str) -> list[Run]:
     return [runs[i] for i in sorted(runs)]
 
 
-def load_all(run_dirs: list[str]) -> list[Run]:
+def load_all(run_dirs: list[str], algorithms_only: bool = False) -> list[Run]:
     out = []
     for d in run_dirs:
         out.extend(load_runs(d))
-    return out
+    if not algorithms_only:
+        return out
+    kept = algorithms(out)
+    if not kept:
+        raise RunDirError("--algorithms-only left no run: no run directory holds a registered algorithm "
+                          "at its configured hyperparameters")
+    return kept
+
+
+def algorithms(runs: list[Run]) -> list[Run]:
+    """``--algorithms-only`` (module docstring): the runs that are a registered algorithm at
+    their configured hyperparameters, each labelled by that algorithm."""
+    return [replace(r, labelled_as_algorithm=True) for r in runs if r.algorithm is not None]
 
 
 def run_numbers(run: Run, last_k: int = DEFAULT_LAST_K) -> dict:
@@ -188,12 +228,12 @@ def _agg(values) -> dict:
     return {"mean": float(v.mean()) if v.size else None, "std": float(v.std()) if v.size else None, "n": int(v.size)}
 
 
-def build_table(run_dirs: list[str], last_k: int = DEFAULT_LAST_K) -> dict:
+def build_table(run_dirs: list[str], last_k: int = DEFAULT_LAST_K, algorithms_only: bool = False) -> dict:
     if last_k < 1:
         raise RunDirError(f"--last-k must be >= 1, got {last_k}")
     groups: dict[tuple[str, str], list] = {}
     meta: dict[tuple[str, str], Run] = {}
-    for run in load_all(run_dirs):
+    for run in load_all(run_dirs, algorithms_only):
         key = (run.env, run.label)
         groups.setdefault(key, []).append(run_numbers(run, last_k))
         meta.setdefault(key, run)
@@ -296,9 +336,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="markdown file (default: print to stdout)")
     p.add_argument("--json", help="JSON file (default: --out with .json, none without --out)")
     p.add_argument("--last-k", type=int, default=DEFAULT_LAST_K, help="chunks in the J_c window")
+    p.add_argument("--algorithms-only", action="store_true", help=ALGORITHMS_ONLY_HELP)
     a = p.parse_args(argv)
     try:
-        table = build_table(a.run_dirs, a.last_k)
+        table = build_table(a.run_dirs, a.last_k, a.algorithms_only)
     except RunDirError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2
