@@ -308,3 +308,28 @@ def test_fig3_3_draws_epsilon_on_its_own_axis(tmp_path):
     np.testing.assert_allclose(sorted(set(rates)), [0.0, 0.5, 1.0])
     (eps_line,) = layouts.epsilon_axis(viol).lines
     np.testing.assert_allclose(eps_line.get_ydata(), eps)
+
+
+def test_the_jsrl_command_dispatches_subcommands_without_jax(synthetic, tmp_path):
+    """``jsrl table`` / ``jsrl plot`` are the analysis CLIs and never import JAX; anything else is
+    ``jsrl run`` (here an unknown algorithm: run's own one-line error and exit 2)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from jsrl.cli import main; rc = main(sys.argv[1:]); "
+            "print('JAX_LOADED' if 'jax' in sys.modules else 'NO_JAX'); sys.exit(rc)")
+    table = subprocess.run([sys.executable, "-c", code, "table", synthetic["lag"], "--last-k", "3"],
+                           capture_output=True, text=True, timeout=120)
+    assert table.returncode == 0, table.stderr
+    assert "| walker_velocity | sac_lag | 2 | 600 |" in table.stdout and "NO_JAX" in table.stdout
+    png = tmp_path / "c.png"
+    fig = subprocess.run([sys.executable, "-c", code, "plot", synthetic["lag"], "--out", str(png)],
+                         capture_output=True, text=True, timeout=120)
+    assert fig.returncode == 0 and "NO_JAX" in fig.stdout, fig.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    run = subprocess.run([sys.executable, "-c", code, "--algo", "nope", "--env", "walker_velocity"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2 and "unknown algorithm 'nope'" in run.stderr, run.stderr
+    from jsrl.cli import main
+
+    assert main(["--help"]) == 0
