@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
                          "`jsrl table --help`: each one's arguments.\n")
         return 0
     name = argv.pop(0) if argv[:1] and argv[0] in SUBCOMMANDS else "run"
-    return importlib.import_module(SUBCOMMANDS[name]).main(argv)
+    return importlib.import_module(SUBCOMMANDS[name]).main(argv, prog=f"jsrl {name}")
 
 
 if __name__ == "__main__":

@@ -41,10 +41,10 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def make_parser() -> argparse.ArgumentParser:
+def make_parser(prog: str = "python -m jsrl.run") -> argparse.ArgumentParser:
     algos = "\n".join(f"  {k:<20} {v[1]}" for k, v in sorted(ALGOS.items()))
     p = _Parser(
-        prog="python -m jsrl.run",
+        prog=prog,
         description="Train safe-RL agents end to end in JAX (seeds are vmapped in one compiled program).",
         epilog=f"algorithms:\n{algos}\n\n{_env_help()}\n\n"
         "--set accepts every field of NetConfig, LoopConfig, RunOptions and the agent's hyperparameters\n"
@@ -79,8 +79,8 @@ def config_from_args(args: argparse.Namespace):
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = make_parser().parse_args(argv)
+def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int:
+    args = make_parser(prog).parse_args(argv)
     try:
         if args.distributed:
             import jax

@@ -100,8 +100,8 @@ def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default"
     return out
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m jsrl.plot", description=__doc__)
+def main(argv=None, prog: str = "python -m jsrl.plot") -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__)
     p.add_argument("run_dirs", nargs="+")
     p.add_argument("--out", default="curves.png")
     p.add_argument("--title", default="")

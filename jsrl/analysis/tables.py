@@ -329,8 +329,8 @@ def _clean(obj):
     return obj
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m jsrl.table", description=__doc__,
+def main(argv=None, prog: str = "python -m jsrl.table") -> int:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dirs", nargs="+")
     p.add_argument("--out", help="markdown file (default: print to stdout)")
