@@ -70,7 +70,7 @@ def test_collector_puts_a_sorl_delta_sweeps_configured_delta_beside_the_other_me
     import json
     import tarfile
 
-    from test_analysis import chunks, write_run_dir
+    from run_dirs import chunks, write_run_dir
 
     calls = tmp_path / "call"
     sweep = [({"run": 2 * j + i, "seed": i, "delta": d}, chunks([2] * 3, [1] * 3, [1.0] * 3, {2: (10.0 * j + i, 0.0)}))
