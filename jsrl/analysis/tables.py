@@ -97,15 +97,15 @@ class Run:
     hparams: dict
     rows: list = field(default_factory=list)
     total_steps: float | None = None  # the run's configured length (config.json loop.total_steps)
-    labelled_as_algorithm: bool = False  # set by algorithms_only: label is ``algorithm``
+    as_algorithm: str | None = None  # set by ``algorithms``: the registered algorithm it is labelled by
 
     @property
     def label(self) -> str:
         """The method: the algorithm, or "algo key=value" for a sweep value, or the registered
         algorithm that value *is* (``jsrl.variants``: meta_sac_lag at epsilon_nl_weight=1 is
         meta_sac_lag_nl), so it pools with that algorithm's own runs."""
-        if self.labelled_as_algorithm and self.algorithm is not None:
-            return self.algorithm
+        if self.as_algorithm is not None:
+            return self.as_algorithm
         return method_label(self.algo, self.sweep_key, self.sweep_value)
 
     @property
@@ -186,7 +186,7 @@ def load_all(run_dirs: list[str], algorithms_only: bool = False) -> list[Run]:
 def algorithms(runs: list[Run]) -> list[Run]:
     """``--algorithms-only`` (module docstring): the runs that are a registered algorithm at
     their configured hyperparameters, each labelled by that algorithm."""
-    return [replace(r, labelled_as_algorithm=True) for r in runs if r.algorithm is not None]
+    return [replace(r, as_algorithm=name) for r in runs if (name := r.algorithm) is not None]
 
 
 def run_numbers(run: Run, last_k: int = DEFAULT_LAST_K) -> dict:
