@@ -10,6 +10,9 @@ tasks on the generalized backend.
 from __future__ import annotations
 
 import functools
+import importlib.util
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -95,6 +98,18 @@ def test_registry_lists_the_locomotion_tasks():
     assert limits["walker_velocity"] == 2.3415 and limits["hopper_velocity"] == 0.7402
     assert limits["halfcheetah_velocity"] == limits["cheetah_noflip"] == 3.2096
     assert limits["ant_velocity"] == 2.6222 and limits["humanoid_velocity"] == 1.4149
+
+
+def test_importing_the_tasks_prints_nothing_on_stdout():
+    """stdout carries only jsrl's output: mujoco.mjx's "Failed to import warp" notice is dropped."""
+    def stdout_of(code):
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        return p.stdout
+
+    if importlib.util.find_spec("warp") is None:  # the notice exists here, so the check below can fail
+        assert "Failed to import warp" in stdout_of("import mujoco.mjx")
+    assert stdout_of("import jsrl.envs") == ""
 
 
 def test_unknown_name_or_backend_raises_with_choices():

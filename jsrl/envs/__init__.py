@@ -8,8 +8,31 @@ its tasks by adding a ``register``/``_register_spec`` call below.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
+import sys
 from typing import Callable
+
+
+def _import_mjx_without_warp_notice() -> None:
+    """Import mujoco.mjx with its "Failed to import warp" notice kept off stdout.
+
+    mujoco.mjx *prints* (to stdout) two "Failed to import …warp…" lines whenever the optional
+    Warp backend is not installed; jsrl never uses that backend, and stdout is where
+    ``python -m jsrl.run`` users pipe results. Only those two lines are dropped: anything
+    else the import prints goes to stdout as before.
+    """
+    captured = io.StringIO()
+    with contextlib.redirect_stdout(captured):
+        import mujoco.mjx  # noqa: F401
+    kept = [line for line in captured.getvalue().splitlines()
+            if not line.startswith(("Failed to import warp:", "Failed to import mujoco_warp:"))]
+    if kept:
+        print("\n".join(kept), file=sys.stdout)
+
+
+_import_mjx_without_warp_notice()  # before any task module imports brax (which imports mujoco.mjx)
 
 from jsrl.envs import circle, egg_manipulate, franka_drawer, locomotion, pour_coffee, push_topple, toy
 from jsrl.envs.core import SafeEnv, State, Task, terminated
