@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from typing import Any, Callable
 
 from jsrl.agents.sac import NetConfig, make_sac
@@ -133,8 +134,11 @@ class RunConfig:
                    RunOptions(**d["options"]), dict(d["hparams"]), sweep)
 
 
-def _convert(key: str, text: str, default: Any) -> Any:
-    """Parse ``text`` to the type of ``default``; raise ConfigError on mismatch."""
+def _convert(key: str, text: str, default: Any, flag: str = "--set") -> Any:
+    """Parse ``text`` to the type of ``default``; raise ConfigError (naming ``flag``) on mismatch.
+
+    NaN is refused (it would silently poison every update); ±inf is a value (``epsilon_min``'s
+    default −inf means "no floor")."""
     try:
         if isinstance(default, bool):
             if text.lower() in ("1", "true", "yes"):
@@ -148,13 +152,18 @@ def _convert(key: str, text: str, default: Any) -> Any:
                 raise ValueError
             return int(value)
         if isinstance(default, float):
-            return float(text)
+            value = float(text)
+            if math.isnan(value):
+                raise ConfigError(f"{flag} {key}={text}: NaN is not a setting")
+            return value
         if isinstance(default, tuple):
             return tuple(int(x) for x in text.split(",") if x.strip())
         return type(default)(text)
+    except ConfigError:
+        raise
     except ValueError:
         kind = "a comma-separated list of integers" if isinstance(default, tuple) else type(default).__name__
-        raise ConfigError(f"--set {key}={text}: expected {kind}") from None
+        raise ConfigError(f"{flag} {key}={text}: expected {kind}") from None
 
 
 def settable_keys(algo: str) -> dict[str, str]:
@@ -227,9 +236,14 @@ def build_config(
                 f"--sweep {key}: only hyperparameters can be swept without recompiling; "
                 f"choose from: {', '.join(sorted(groups['hparams']))}"
             )
-        values = tuple(_convert(key, v.strip(), 0.0) for v in text.split(",") if v.strip())
+        values = tuple(_convert(key, v.strip(), 0.0, "--sweep") for v in text.split(",") if v.strip())
         if not values:
             raise ConfigError(f"--sweep {key}: no values given")
+        repeated = sorted({v for v in values if values.count(v) > 1})
+        if repeated:
+            # Every value runs the same seeds with the same keys, so a repeated value is a copy
+            # of its runs that tables would pool as extra seeds.
+            raise ConfigError(f"--sweep {key}: {', '.join(f'{v:g}' for v in repeated)} given more than once")
         sweep_spec = (key, values)
     try:
         loop = LoopConfig(**groups["loop"])
