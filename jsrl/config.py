@@ -21,6 +21,7 @@ import json
 import math
 from typing import Any, Callable
 
+from jsrl import hparam_domains
 from jsrl.agents.sac import NetConfig, make_sac
 from jsrl.agents.sac_lag import make_sac_lag
 from jsrl.agents.meta_sac_lag import (make_meta_sac_lag, make_meta_sac_lag_keep, make_meta_sac_lag_nl,
@@ -225,6 +226,9 @@ def build_config(
             raise ConfigError(f"unknown setting {key!r} for {algo}; valid: {', '.join(sorted(keys))}")
         group = groups[keys[key]]
         group[key] = _convert(key, text.strip(), group[key])
+    bad = hparam_domains.problems(groups["hparams"])
+    if bad:
+        raise ConfigError(f"hyperparameter {bad[0]}")
     sweep_spec = None
     if sweep:
         if "=" not in sweep:
@@ -244,6 +248,10 @@ def build_config(
             # Every value runs the same seeds with the same keys, so a repeated value is a copy
             # of its runs that tables would pool as extra seeds.
             raise ConfigError(f"--sweep {key}: {', '.join(f'{v:g}' for v in repeated)} given more than once")
+        for v in values:
+            bad = hparam_domains.problems({**groups["hparams"], key: v})
+            if bad:
+                raise ConfigError(f"--sweep {key}: {bad[0]}")
         sweep_spec = (key, values)
     try:
         loop = LoopConfig(**groups["loop"])

@@ -162,11 +162,12 @@ def test_sigterm_stops_at_a_chunk_boundary_with_a_checkpoint(full_run, tmp_path)
 
 
 def test_nonfinite_loss_stops_with_a_message_and_keeps_last_checkpoint(tmp_path, monkeypatch, capsys):
-    """A critic learning rate of inf makes critic_loss NaN at the first update."""
+    """A critic learning rate of 1e30 (an Adam step moves each weight by ~1e30) makes the critic
+    loss overflow within the first updates after warm-up."""
     from jsrl.train import checkpoint
 
     run_dir = tmp_path / "nan"
-    code, err = _err(capsys, SMALL + ["--set", "critic_lr=inf", "--set", "warmup_steps=400", "--out", str(run_dir)])
+    code, err = _err(capsys, SMALL + ["--set", "critic_lr=1e30", "--set", "warmup_steps=400", "--out", str(run_dir)])
     assert code == 3
     msg = [line for line in err if line.startswith("error:")]
     assert len(msg) == 1 and "non-finite" in msg[0] and "_loss" in msg[0], err
@@ -174,7 +175,7 @@ def test_nonfinite_loss_stops_with_a_message_and_keeps_last_checkpoint(tmp_path,
     step = checkpoint.latest_step(str(run_dir / "checkpoints"))
     assert step == 400  # the two warm-up chunks; the bad state was never saved
     cfg = config.RunConfig.from_json(json.loads((run_dir / "config.json").read_text()))
-    assert cfg.hparams["critic_lr"] == float("inf")
+    assert cfg.hparams["critic_lr"] == 1e30
     # The last good checkpoint loads: resuming restarts from it (and hits the same NaN).
     code, err = _err(capsys, ["--resume", str(run_dir)])
     assert code == 3 and any("resumed from checkpoint at 400 env steps" in line for line in err), err
