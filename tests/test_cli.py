@@ -43,6 +43,10 @@ def _err(capsys, argv):
     (["--algo", "sac_lag", "--env", "point_hazard", "--sweep", "epsilon=1,nan"], "NaN is not a setting"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "nu_lr=nan"], "--set nu_lr=nan: NaN"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--backend", "warp"], "unknown backend"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--num-envs", "16", "--set", "buffer_size=10"],
+     "buffer_size (10) must be >= num_envs (16)"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--set", "initial_fill=20000"], "initial_fill (20000) must be <="),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--set", "gamma=1.5"], "gamma=1.5 must be in [0, 1]"),
     (["--resume", "/nonexistent/run"], "no such directory"),
     (["--env", "point_hazard"], "required"),
 ])

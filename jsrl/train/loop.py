@@ -56,6 +56,14 @@ class LoopConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.warmup_steps < 0:
             raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
+        # Each iteration writes up to num_envs rows into D, D_c and D_0 at once (ring_add).
+        for name in ("buffer_size", "safety_buffer_size", "initial_buffer_size"):
+            if getattr(self, name) < self.num_envs:
+                raise ValueError(f"{name} ({getattr(self, name)}) must be >= num_envs ({self.num_envs}): "
+                                 "each iteration adds one row per env")
+        if self.initial_fill > self.initial_buffer_size:
+            raise ValueError(f"initial_fill ({self.initial_fill}) must be <= initial_buffer_size "
+                             f"({self.initial_buffer_size})")
         if self.chunk_steps % self.num_envs:
             raise ValueError(f"chunk_steps ({self.chunk_steps}) must be a multiple of num_envs ({self.num_envs})")
 
