@@ -79,6 +79,15 @@ def config_from_args(args: argparse.Namespace):
     )
 
 
+def warnings_for(cfg) -> list[str]:
+    """Settings that are legal but rarely meant, one line each (printed, never refused)."""
+    out = []
+    if cfg.loop.warmup_steps >= cfg.loop.total_steps:  # e.g. a random-policy baseline
+        out.append(f"warmup_steps ({cfg.loop.warmup_steps}) >= --steps ({cfg.loop.total_steps}): "
+                   "every action is random and no update runs")
+    return out
+
+
 def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int:
     args = make_parser(prog).parse_args(argv)
     try:
@@ -91,7 +100,10 @@ def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int
         if args.resume:
             cfg = runner.load_run_config(args.resume)
             return runner.run(cfg, run_dir=args.resume, resume=True, devices=args.devices)
-        return runner.run(config_from_args(args), run_dir=args.out, devices=args.devices)
+        cfg = config_from_args(args)
+        for line in warnings_for(cfg):
+            sys.stderr.write(f"warning: {line}\n")
+        return runner.run(cfg, run_dir=args.out, devices=args.devices)
     except ConfigError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2

@@ -56,6 +56,15 @@ def test_bad_input_is_one_line_and_exit_2(capsys, argv, fragment):
     assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], err
 
 
+def test_a_run_that_never_updates_is_warned_about(full_run):
+    from jsrl.run import warnings_for
+
+    cfg = config.build_config("sac_lag", "point_hazard", 1, ["warmup_steps=5000"], None, total_steps=4000)
+    assert warnings_for(cfg) == ["warmup_steps (5000) >= --steps (4000): every action is random and no update runs"]
+    assert warnings_for(config.build_config("sac_lag", "point_hazard", 1, SMALL[SMALL.index("--set"):][1::2])) == []
+    assert "warning:" not in full_run[1]  # SMALL's run printed none
+
+
 def test_out_directory_holding_a_run_is_refused(tmp_path, capsys):
     (tmp_path / "metrics.csv").write_text("run,seed,env_steps\n")
     code, err = _err(capsys, ["--algo", "sac_lag", "--env", "point_hazard", "--out", str(tmp_path)])
