@@ -190,6 +190,18 @@ def test_missing_metrics_is_exit_2(tmp_path, capsys, cli, synthetic):
     assert len(err) == 1 and err[0].startswith("error:") and "no metrics.csv" in err[0], err
     assert main([str(tmp_path / "nowhere"), "--out", str(tmp_path / "y")]) == 2
     assert "no such directory" in capsys.readouterr().err
+    (tmp_path / "a_file").write_text("")
+    assert main([str(tmp_path / "a_file"), "--out", str(tmp_path / "z")]) == 2
+    assert "not a directory" in capsys.readouterr().err
+
+
+def test_a_directory_named_twice_counts_once(synthetic):
+    """Overlapping globs name a run directory twice; its seeds must not count twice."""
+    lag = synthetic["lag"]
+    once = _row(tables.build_table([lag]), "walker_velocity", "sac_lag")
+    twice = _row(tables.build_table([lag, lag + "/", os.path.join(lag, "..", os.path.basename(lag))]),
+                 "walker_velocity", "sac_lag")
+    assert once["seeds"] == twice["seeds"] == 2 and once == twice
 
 
 def test_end_to_end_real_run(tmp_path):

@@ -24,7 +24,7 @@ from collections import defaultdict
 import numpy as np
 
 from jsrl.analysis.layouts import LAYOUTS
-from jsrl.analysis.tables import ALGORITHMS_ONLY_HELP, RunDirError, check_run_dir
+from jsrl.analysis.tables import ALGORITHMS_ONLY_HELP, RunDirError, check_run_dir, distinct
 from jsrl.variants import method_label
 
 PANELS = [
@@ -77,7 +77,7 @@ def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default"
     import matplotlib.pyplot as plt
 
     all_curves = {}
-    for d in run_dirs:
+    for d in distinct(run_dirs):
         for group, c in load_curves(d).items():
             all_curves[group if group not in all_curves else f"{group} ({d})"] = c
     present = [(m, label) for m, label in PANELS if any(m in c for c in all_curves.values())]

@@ -68,8 +68,10 @@ class RunDirError(ValueError):
 
 
 def check_run_dir(run_dir: str) -> None:
-    if not os.path.isdir(run_dir):
+    if not os.path.exists(run_dir):
         raise RunDirError(f"{run_dir}: no such directory")
+    if not os.path.isdir(run_dir):
+        raise RunDirError(f"{run_dir}: not a directory (expected a jsrl run directory)")
     if not os.path.isfile(os.path.join(run_dir, "metrics.csv")):
         raise RunDirError(f"{run_dir} has no metrics.csv (not a jsrl run directory)")
     if not os.path.isfile(os.path.join(run_dir, "config.json")):
@@ -170,9 +172,21 @@ def load_runs(run_dir: str) -> list[Run]:
     return [runs[i] for i in sorted(runs)]
 
 
+def distinct(run_dirs: list[str]) -> list[str]:
+    """``run_dirs`` with each directory once (first spelling kept): overlapping shell globs
+    would otherwise count a directory's seeds twice."""
+    seen, out = set(), []
+    for d in run_dirs:
+        real = os.path.realpath(d)
+        if real not in seen:
+            seen.add(real)
+            out.append(d)
+    return out
+
+
 def load_all(run_dirs: list[str], algorithms_only: bool = False) -> list[Run]:
     out = []
-    for d in run_dirs:
+    for d in distinct(run_dirs):
         out.extend(load_runs(d))
     if not algorithms_only:
         return out
