@@ -53,7 +53,7 @@ def make_parser(prog: str = "python -m jsrl.run") -> argparse.ArgumentParser:
     )
     p.add_argument("--algo", help="algorithm (see below)")
     p.add_argument("--env", help="task (see below)")
-    p.add_argument("--seeds", type=_positive_int, default=1, help="number of seeds (vmapped)")
+    p.add_argument("--seeds", type=_positive_int, help="number of seeds (vmapped; default 1)")
     p.add_argument("--steps", type=_positive_int, help="env steps per seed (LoopConfig.total_steps)")
     p.add_argument("--num-envs", type=_positive_int, help="parallel envs per seed")
     p.add_argument("--backend", help="physics pipeline: mjx (default) | mjx_fast (MJX, Newton solver with 1 iteration: lower GPU latency) | generalized | positional | spring")
@@ -74,9 +74,13 @@ def config_from_args(args: argparse.Namespace):
     from jsrl.envs import ENV_NAMES
 
     return build_config(
-        args.algo, args.env, args.seeds, args.set, args.sweep, env_names=ENV_NAMES,
+        args.algo, args.env, args.seeds or 1, args.set, args.sweep, env_names=ENV_NAMES,
         total_steps=args.steps, num_envs=args.num_envs, backend=args.backend,
     )
+
+
+# What a run directory's config.json fixes: a resumed run takes these from there, never the command line.
+RESUME_FIXES = ("--algo", "--env", "--seeds", "--steps", "--num-envs", "--backend", "--out", "--set", "--sweep")
 
 
 def warnings_for(cfg) -> list[str]:
@@ -98,6 +102,10 @@ def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int
         from jsrl.train import runner
 
         if args.resume:
+            ignored = [flag for flag in RESUME_FIXES if getattr(args, flag[2:].replace("-", "_")) not in (None, [])]
+            if ignored:
+                raise ConfigError(f"--resume continues the run as DIR/config.json defines it; "
+                                  f"drop {', '.join(ignored)} (only --devices and --distributed combine with it)")
             cfg = runner.load_run_config(args.resume)
             return runner.run(cfg, run_dir=args.resume, resume=True, devices=args.devices)
         cfg = config_from_args(args)

@@ -48,12 +48,21 @@ def _err(capsys, argv):
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "initial_fill=20000"], "initial_fill (20000) must be <="),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "gamma=1.5"], "gamma=1.5 must be in [0, 1]"),
     (["--resume", "/nonexistent/run"], "no such directory"),
+    (["--resume", "/nonexistent/run", "--algo", "sac", "--seeds", "1"], "drop --algo, --seeds"),
     (["--env", "point_hazard"], "required"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, fragment):
     code, err = _err(capsys, argv)
     assert code == 2
     assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], err
+
+
+def test_resuming_a_finished_run_changes_nothing(full_run, capsys):
+    full, _ = full_run
+    before = {p: p.stat().st_mtime_ns for p in full.rglob("*")}
+    code, err = _err(capsys, ["--resume", str(full)])
+    assert code == 0 and any("is a finished run" in line and "nothing changed" in line for line in err), err
+    assert {p: p.stat().st_mtime_ns for p in full.rglob("*")} == before
 
 
 def test_a_run_that_never_updates_is_warned_about(full_run):

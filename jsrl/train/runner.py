@@ -143,6 +143,10 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
         # A new run would append its metrics to the old run's files.
         raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir}, "
                           "or choose another --out")
+    if resume and _finished(run_dir, cfg.loop):
+        print(f"{run_dir} is a finished run ({cfg.loop.num_chunks * cfg.loop.chunk_steps:,} env steps per run, "
+              "summary.json written): nothing to resume, nothing changed", file=stream)
+        return 0
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         f.write(dump(cfg))
@@ -247,6 +251,13 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
                          f"eval violation rate {v['mean']:.3f} ± {v['std']:.3f} over {r['n']} seeds\n")
         stream.write(f"run directory: {run_dir}\n")
     return status
+
+
+def _finished(run_dir: str, loop) -> bool:
+    """Its last chunk is checkpointed and its summary written (summary.json comes last)."""
+    last = ckpt.latest_step(os.path.join(run_dir, "checkpoints"))
+    return (last is not None and last >= loop.num_chunks * loop.chunk_steps
+            and os.path.exists(os.path.join(run_dir, "summary.json")))
 
 
 class _GracefulStop:
