@@ -65,6 +65,20 @@ def test_resuming_a_finished_run_changes_nothing(full_run, capsys):
     assert {p: p.stat().st_mtime_ns for p in full.rglob("*")} == before
 
 
+def test_a_run_that_died_before_its_summary_gets_it_on_resume(full_run, tmp_path, capsys):
+    """Killed between the final checkpoint and summary.json: resuming writes the same summary."""
+    import shutil
+
+    full, _ = full_run
+    cut = tmp_path / "cut"
+    shutil.copytree(full, cut)
+    (cut / "summary.json").unlink()
+    code, err = _err(capsys, ["--resume", str(cut)])
+    assert code == 0, err
+    got, want = (json.loads((d / "summary.json").read_text()) for d in (cut, full))
+    assert got["runs"] == want["runs"] and got["aggregate"] == want["aggregate"]
+
+
 def test_a_run_that_never_updates_is_warned_about(full_run):
     from jsrl.run import warnings_for
 

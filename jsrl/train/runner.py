@@ -237,6 +237,10 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
         progress.close()
         writer.close()
         checkpointer.close()
+    if status == 0 and last_train is None and start_chunk >= loop.num_chunks:
+        # The final checkpoint was written but the process ended before summary.json: the last
+        # chunk's logged rows hold everything the summary needs.
+        last_train = last_eval = _final_metrics(run_dir, runs, total)
     if status == 0 and last_train is not None:
         summary = summarize(cfg, runs, last_train, last_eval)
         summary["wall_s"] = time.time() - t_compile
@@ -251,6 +255,25 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
                          f"eval violation rate {v['mean']:.3f} ± {v['std']:.3f} over {r['n']} seeds\n")
         stream.write(f"run directory: {run_dir}\n")
     return status
+
+
+SUMMARY_INPUTS = ("eval_return", "eval_violation_rate", "episode_return", "violation_rate",
+                  "cum_violations", "cum_episodes")
+
+
+def _final_metrics(run_dir: str, runs: list[dict], env_steps: int) -> dict | None:
+    """What :func:`summarize` reads, from metrics.jsonl's rows at ``env_steps`` (name -> array
+    over runs); None if a run has no row there."""
+    final = {}
+    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+        for line in f:
+            row = json.loads(line)
+            if row["env_steps"] == env_steps:
+                final[row["run"]] = row
+    if any(r["run"] not in final for r in runs):
+        return None
+    return {k: np.array([math.nan if final[r["run"]].get(k) is None else final[r["run"]][k] for r in runs], float)
+            for k in SUMMARY_INPUTS}
 
 
 def _finished(run_dir: str, loop) -> bool:
