@@ -47,6 +47,7 @@ def _err(capsys, argv):
      "buffer_size (10) must be >= num_envs (16)"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "initial_fill=20000"], "initial_fill (20000) must be <="),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "gamma=1.5"], "gamma=1.5 must be in [0, 1]"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--out", "/proc/no/run"], "cannot write the run directory"),
     (["--resume", "/nonexistent/run"], "no such directory"),
     (["--resume", "/nonexistent/run", "--algo", "sac", "--seeds", "1"], "drop --algo, --seeds"),
     (["--env", "point_hazard"], "required"),

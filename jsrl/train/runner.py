@@ -147,9 +147,12 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
         print(f"{run_dir} is a finished run ({cfg.loop.num_chunks * cfg.loop.chunk_steps:,} env steps per run, "
               "summary.json written): nothing to resume, nothing changed", file=stream)
         return 0
-    os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-        f.write(dump(cfg))
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            f.write(dump(cfg))
+    except OSError as e:  # read-only disk, no permission, a file where a directory should be
+        raise ConfigError(f"cannot write the run directory {run_dir}: {e.strerror or e}") from None
     trainer, runs, hp, keys = build_trainer(cfg)
     n_runs = len(runs)
     n_padded = sharding.padded_count(n_runs, placement.size)
