@@ -235,6 +235,10 @@ def build_config(
             raise ConfigError(f"--sweep expects key=v1,v2,..., got {sweep!r}")
         key, text = sweep.split("=", 1)
         key = key.strip()
+        if key in {k.strip() for k, _ in assignments}:
+            # The sweep's values replace the leaf, and --algorithms-only reads the configured
+            # value as "the algorithm's": both cannot hold.
+            raise ConfigError(f"--sweep {key} and --set {key}: give {key} to one of them")
         if keys.get(key) != "hparams":
             raise ConfigError(
                 f"--sweep {key}: only hyperparameters can be swept without recompiling; "

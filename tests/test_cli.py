@@ -42,6 +42,8 @@ def _err(capsys, argv):
     (["--algo", "sac_lag", "--env", "point_hazard", "--sweep", "epsilon=1,0.5,1"], "1 given more than once"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--sweep", "epsilon=1,nan"], "NaN is not a setting"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "nu_lr=nan"], "--set nu_lr=nan: NaN"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--set", "epsilon=1", "--sweep", "epsilon=1,2"],
+     "give epsilon to one of them"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--backend", "warp"], "unknown backend"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--num-envs", "16", "--set", "buffer_size=10"],
      "buffer_size (10) must be >= num_envs (16)"),
