@@ -135,36 +135,39 @@ class RunConfig:
                    RunOptions(**d["options"]), dict(d["hparams"]), sweep)
 
 
+def _parse(text: str, default: Any) -> Any:
+    """``text`` as the type of ``default``; ValueError if it is not one."""
+    if isinstance(default, bool):
+        if text.lower() in ("1", "true", "yes"):
+            return True
+        if text.lower() in ("0", "false", "no"):
+            return False
+        raise ValueError
+    if isinstance(default, int):
+        value = float(text)
+        if value != int(value):
+            raise ValueError
+        return int(value)
+    if isinstance(default, float):
+        return float(text)
+    if isinstance(default, tuple):
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    return type(default)(text)
+
+
 def _convert(key: str, text: str, default: Any, flag: str = "--set") -> Any:
     """Parse ``text`` to the type of ``default``; raise ConfigError (naming ``flag``) on mismatch.
 
     NaN is refused (it would silently poison every update); ±inf is a value (``epsilon_min``'s
     default −inf means "no floor")."""
     try:
-        if isinstance(default, bool):
-            if text.lower() in ("1", "true", "yes"):
-                return True
-            if text.lower() in ("0", "false", "no"):
-                return False
-            raise ValueError
-        if isinstance(default, int):
-            value = float(text)
-            if value != int(value):
-                raise ValueError
-            return int(value)
-        if isinstance(default, float):
-            value = float(text)
-            if math.isnan(value):
-                raise ConfigError(f"{flag} {key}={text}: NaN is not a setting")
-            return value
-        if isinstance(default, tuple):
-            return tuple(int(x) for x in text.split(",") if x.strip())
-        return type(default)(text)
-    except ConfigError:
-        raise
+        value = _parse(text, default)
     except ValueError:
         kind = "a comma-separated list of integers" if isinstance(default, tuple) else type(default).__name__
         raise ConfigError(f"{flag} {key}={text}: expected {kind}") from None
+    if isinstance(value, float) and math.isnan(value):
+        raise ConfigError(f"{flag} {key}={text}: NaN is not a setting")
+    return value
 
 
 def settable_keys(algo: str) -> dict[str, str]:
