@@ -75,6 +75,11 @@ class LoopConfig:
     def num_chunks(self) -> int:
         return -(-self.total_steps // self.chunk_steps)
 
+    @property
+    def run_steps(self) -> int:
+        """Env steps a run takes: total_steps rounded up to whole chunks."""
+        return self.num_chunks * self.chunk_steps
+
 
 class EpisodeStats(NamedTuple):
     """Running per-env episode accumulators and per-run totals."""

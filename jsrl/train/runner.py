@@ -144,7 +144,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
         raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir}, "
                           "or choose another --out")
     if resume and _finished(run_dir, cfg.loop):
-        print(f"{run_dir} is a finished run ({cfg.loop.num_chunks * cfg.loop.chunk_steps:,} env steps per run, "
+        print(f"{run_dir} is a finished run ({cfg.loop.run_steps:,} env steps per run, "
               "summary.json written): nothing to resume, nothing changed", file=stream)
         return 0
     try:
@@ -178,7 +178,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     else:
         state = init_all(keys_dev, hp_dev)
     checkpointer = ckpt.Checkpointer(ckpt_dir)
-    total = loop.num_chunks * loop.chunk_steps
+    total = loop.run_steps
     label = f"{cfg.env}/{cfg.algo} x{n_runs}" + (f" on {placement.size} devices" if placement.size > 1 else "")
     progress = Progress(label, total, start_chunk * loop.chunk_steps, stream)
     last_train, last_eval = None, None
@@ -282,7 +282,7 @@ def _final_metrics(run_dir: str, runs: list[dict], env_steps: int) -> dict | Non
 def _finished(run_dir: str, loop) -> bool:
     """Its last chunk is checkpointed and its summary written (summary.json comes last)."""
     last = ckpt.latest_step(os.path.join(run_dir, "checkpoints"))
-    return (last is not None and last >= loop.num_chunks * loop.chunk_steps
+    return (last is not None and last >= loop.run_steps
             and os.path.exists(os.path.join(run_dir, "summary.json")))
 
 
