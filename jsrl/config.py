@@ -117,6 +117,10 @@ class RunConfig:
     options: RunOptions
     hparams: dict[str, float]
     sweep: sweeps.Sweep = ()  # ((key, values), ...): one pair per --sweep flag, :mod:`jsrl.sweeps`
+    # The algorithm's hyperparameters for this task and run length before any --set: recorded in
+    # config.json so tables and figures can name the leaves a run changed ("sorl delta=300").
+    # None for a config.json written before it was recorded.
+    hparam_defaults: dict[str, float] | None = None
 
     @property
     def num_runs(self) -> int:
@@ -132,6 +136,7 @@ class RunConfig:
             "options": dataclasses.asdict(self.options),
             "hparams": dict(self.hparams),
             "sweep": sweeps.to_json(self.sweep),
+            **({"hparam_defaults": dict(self.hparam_defaults)} if self.hparam_defaults is not None else {}),
         }
 
     @classmethod
@@ -139,7 +144,8 @@ class RunConfig:
         net = dict(d["net"])
         net["hidden"] = tuple(net["hidden"])
         return cls(d["algo"], d["env"], int(d["seeds"]), NetConfig(**net), LoopConfig(**d["loop"]),
-                   RunOptions(**d["options"]), dict(d["hparams"]), sweeps.from_json(d.get("sweep")))
+                   RunOptions(**d["options"]), dict(d["hparams"]), sweeps.from_json(d.get("sweep")),
+                   dict(d["hparam_defaults"]) if d.get("hparam_defaults") is not None else None)
 
 
 def _parse(text: str, default: Any) -> Any:
@@ -302,13 +308,15 @@ def build_config(
     if loop.total_steps < loop.chunk_steps:
         loop = dataclasses.replace(loop, chunk_steps=max(loop.num_envs, loop.total_steps // loop.num_envs * loop.num_envs))
     hparams = _run_length_defaults(groups["hparams"], loop, {k.strip() for k, _ in assignments})
-    return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec)
+    defaults = _run_length_defaults(default_hparams(algo, env), loop, set())
+    return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec, defaults)
 
 
 def _run_length_defaults(hparams: dict[str, float], loop: LoopConfig, given: set[str]) -> dict[str, float]:
     """Leaves whose default is a length of this run (:func:`jsrl.run_length.run_length_hparams`),
     unless the user set them. RSPO's K spans the run: a fixed K would end ν at 0.76 ν₀ in a
-    300k-step run of 16 envs × 4 updates per iteration (72.5k updates, K = 3e5)."""
+    300k-step run of 16 envs × 4 updates per iteration (73.5k updates in its 38 chunks of 8000 steps,
+    K = 3e5)."""
     derived = run_length.run_length_hparams(dataclasses.asdict(loop))
     return {**hparams, **{k: v for k, v in derived.items() if k in hparams and k not in given}}
 

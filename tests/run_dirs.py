@@ -6,11 +6,13 @@ import math
 import os
 
 
-def write_run_dir(path, algo, env, runs, sweep=None, hparams=None, total_steps=None, legacy_sweep=False, loop=None):
+def write_run_dir(path, algo, env, runs, sweep=None, hparams=None, total_steps=None, legacy_sweep=False, loop=None,
+                  defaults=None):
     """``runs``: list of (identity dict, list of per-chunk metric dicts); NaN/None -> blank cell.
 
     ``sweep``: (key, values) or a tuple of them (a grid). Chunk c ends at env step 100·(c + 1);
-    ``total_steps`` goes to config.json's loop section (``loop``: the whole section). ``legacy_sweep`` writes a one-key sweep
+    ``total_steps`` goes to config.json's loop section (``loop``: the whole section); ``defaults``
+    is config.json's hparam_defaults (omitted, as in directories older than it, when None). ``legacy_sweep`` writes a one-key sweep
     as the {"key", "values"} object of run directories from before grid sweeps.
     """
     os.makedirs(path, exist_ok=True)
@@ -18,6 +20,8 @@ def write_run_dir(path, algo, env, runs, sweep=None, hparams=None, total_steps=N
     pairs = () if not sweep else ((sweep,) if isinstance(sweep[0], str) else tuple(sweep))
     cfg = {"algo": algo, "env": env, "seeds": seeds, "hparams": hparams or {},
            "sweep": [{"key": k, "values": list(v)} for k, v in pairs] or None}
+    if defaults is not None:
+        cfg["hparam_defaults"] = defaults
     if legacy_sweep:
         (key, values), = pairs
         cfg["sweep"] = {"key": key, "values": list(values)}

@@ -149,6 +149,33 @@ def test_runs_of_one_name_with_other_hyperparameters_stay_apart(tmp_path):
     assert [r["method"] for r in tables.build_table([a, c])["rows"]] == ["sorl"]  # nothing differs: plain name
 
 
+def test_a_lone_run_is_named_by_the_leaves_it_set_away_from_the_algorithm_s_defaults(tmp_path):
+    """config.json's hparam_defaults (the algorithm's values for the task and run length before
+    --set) let a lone ``--set delta=300`` run be "sorl delta=300", not plain "sorl"; a leaf set
+    to its default value, and a swept leaf, add nothing; a directory without hparam_defaults
+    (older than it) keeps the old name; a leaf both set and differing between directories is
+    named once."""
+    one = lambda ret: [({"run": 0, "seed": 0}, chunks([2] * 3, [1] * 3, [1.0] * 3, {2: (ret, 0.0)}))]
+    defaults = {"delta": 50.0, "gamma_c": 0.6, "actor_lr": 3e-4}
+    lone = write_run_dir(tmp_path / "lone", "sorl", "walker_velocity", one(10.0),
+                         hparams={**defaults, "delta": 300.0, "actor_lr": 1e-3}, defaults=defaults)
+    assert [r["method"] for r in tables.build_table([lone])["rows"]] == ["sorl actor_lr=0.001 delta=300"]
+    same = write_run_dir(tmp_path / "same", "sorl", "walker_velocity", one(20.0), hparams=dict(defaults),
+                         defaults=defaults)
+    assert [r["method"] for r in tables.build_table([same])["rows"]] == ["sorl"]
+    old = write_run_dir(tmp_path / "old", "sorl", "walker_velocity", one(30.0), hparams={**defaults, "delta": 300.0})
+    assert [r["method"] for r in tables.build_table([old])["rows"]] == ["sorl"]
+    swept = write_run_dir(tmp_path / "swept", "sorl", "walker_velocity",
+                          [({"run": 0, "seed": 0, "delta": 300.0}, one(40.0)[0][1])], sweep=("delta", (300.0,)),
+                          hparams=dict(defaults), defaults=defaults)
+    assert [r["method"] for r in tables.build_table([swept])["rows"]] == ["sorl delta=300"]
+    # old (delta=300, unnamed) and same (default) share the name "sorl" and split by delta; lone
+    # already names delta and actor_lr, so split_configs adds neither again.
+    t = tables.build_table([lone, same, old])
+    assert sorted(r["method"] for r in t["rows"]) == ["sorl actor_lr=0.001 delta=300", "sorl delta=300",
+                                                      "sorl delta=50"]
+
+
 def test_rspo_runs_of_other_lengths_pool_while_each_decays_over_its_own_run(tmp_path):
     """RSPO's K defaults to the run's updates − 1 (jsrl.run_length), so it differs between a 24k-
     and a 40k-step run though both follow the default schedule: they pool as "rspo". A run with

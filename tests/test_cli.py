@@ -169,6 +169,8 @@ def test_run_directory_contents(full_run):
         assert (full / name).exists(), name
     summary = json.loads((full / "summary.json").read_text())
     assert len(summary["runs"]) == 2 and "all" in summary["aggregate"]
+    cfg = json.loads((full / "config.json").read_text())  # what tables name changed leaves against
+    assert set(cfg["hparam_defaults"]) == set(cfg["hparams"])
     assert "steps/s" in err and "ETA" in err
 
 

@@ -457,3 +457,33 @@ def test_agent_update_runs(algo):
     scalars = agent.scalars(new)
     assert {"alpha", "nu", "epsilon"} <= set(scalars)
     assert 0.0 < float(scalars["alpha"]) <= 1.0
+
+
+def test_rcpo_meta_sac_draws_no_epsilon_batch_and_its_update_is_unchanged_by_that(monkeypatch):
+    """RCPO-MetaSAC has no ε step, so it samples no B' (only J_ε reads it); its key is split as
+    before, so the update equals the one that did draw B' and threw it away."""
+    from jsrl.agents import meta_sac_lag, rcpo
+
+    def run():
+        agent = ALGOS["rcpo_meta_sac"][0](NetConfig(hidden=(4,), batch_size=4), Spec(OBS, ACT))
+        hp = {k: jnp.asarray(v, jnp.float32) for k, v in agent.hparams.items()}
+        state = agent.init(jax.random.PRNGKey(0), Spec(OBS, ACT), hp)
+        ks = jax.random.split(jax.random.PRNGKey(1), 3)
+        n = 8
+        tr = {"obs": jax.random.normal(ks[0], (n, OBS)), "action": jax.random.uniform(ks[1], (n, ACT), minval=-1, maxval=1),
+              "reward": jax.random.normal(ks[2], (n,)), "cost": jnp.zeros((n,)), "next_obs": jax.random.normal(ks[0], (n, OBS)),
+              "terminated": jnp.zeros((n,)), "extras": {}}
+        example = tmap(lambda x: x[0], tr)
+        buffers = Buffers(ring_add(ring_init(example, 16), tr), ring_add(ring_init(example, 16), tr, tr["cost"]),
+                          ring_add(ring_init(example["obs"], 16), tr["obs"]))
+        return agent.update(state, buffers, jax.random.PRNGKey(2))
+
+    seen = []
+    original = meta_sac_lag.meta_inputs
+    monkeypatch.setattr(rcpo, "meta_inputs", lambda *a, **kw: seen.append(original(*a, **kw)) or seen[-1])
+    new, metrics = run()
+    assert seen[-1].meta_obs is None
+    monkeypatch.setattr(rcpo, "meta_inputs", lambda *a, **kw: original(*a, **{**kw, "with_epsilon_batch": True}))
+    old, old_metrics = run()
+    for a, b in zip(jax.tree_util.tree_leaves((new, metrics)), jax.tree_util.tree_leaves((old, old_metrics))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

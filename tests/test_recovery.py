@@ -102,8 +102,11 @@ def test_rspo_multiplier_is_zero_at_the_run_s_last_update_unless_set():
     assert cfg.hparams["nu_decay_updates"] == cfg.loop.total_updates - 1
     assert float(rspo_multiplier(10.0, cfg.loop.total_updates - 1, cfg.hparams["nu_decay_updates"])) == 0.0
     assert float(rspo_multiplier(10.0, cfg.loop.total_updates - 2, cfg.hparams["nu_decay_updates"])) > 0.0
-    assert build_config("rspo", "walker_velocity", 1, sets=[*sets, "nu_decay_updates=7"],
-                        total_steps=300_000).hparams["nu_decay_updates"] == 7
+    assert cfg.hparam_defaults == cfg.hparams  # nothing set: config.json records the same values
+    set_k = build_config("rspo", "walker_velocity", 1, sets=[*sets, "nu_decay_updates=7"], total_steps=300_000)
+    assert set_k.hparams["nu_decay_updates"] == 7
+    # the defaults tables name changed leaves by keep the run-length K, not the user's
+    assert set_k.hparam_defaults == cfg.hparams
     assert "nu_decay_updates" not in build_config("sac_lag", "walker_velocity", 1).hparams
 
 

@@ -125,7 +125,7 @@ class MetaInputs(NamedTuple):
     critics: Critics
     obs: jax.Array  # states of B (inner step)
     key: jax.Array  # reparameterisation noise of the inner step
-    meta_obs: jax.Array  # states of B' (J_ε)
+    meta_obs: jax.Array | None  # states of B' (J_ε); None where no ε step is taken (RCPO-MetaSAC)
     meta_key: jax.Array  # noise of the actions a ~ π_φ' in J_ε
     init_obs: jax.Array  # states from D₀ (J_α)
     hp: dict
@@ -283,12 +283,16 @@ def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop"
     return MetaStep(actor, actor_opt, nu, aux, j_eps, g_eps, epsilon_new, j_alpha, g_alpha)
 
 
-def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_size: int) -> MetaInputs:
+def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_size: int,
+                with_epsilon_batch: bool = True) -> MetaInputs:
+    """The meta-objectives' inputs; ``with_epsilon_batch`` False (static) leaves out B', which
+    only J_ε reads. The key is split the same way either way, so the other draws do not change."""
     k_inner, k_meta, k_meta_noise, k_init = jax.random.split(key, 4)
     return MetaInputs(
         actor=state.actor, actor_opt=state.actor_opt, nu=state.nu,
         critics=Critics(state.critic, state.cost_critic), obs=batch_obs, key=k_inner,
-        meta_obs=ring_sample(buffers.main, k_meta, batch_size)["obs"],  # B', resampled (line 17)
+        # B', resampled (line 17)
+        meta_obs=ring_sample(buffers.main, k_meta, batch_size)["obs"] if with_epsilon_batch else None,
         meta_key=k_meta_noise,
         init_obs=ring_sample(buffers.initial, k_init, batch_size),  # s₀ ∼ D₀ (line 19)
         hp=state.hp,

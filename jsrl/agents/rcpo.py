@@ -53,7 +53,8 @@ def make_rcpo_meta_sac(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop") -
         k_batch, k_critic, k_meta = jax.random.split(key, 3)
         batch = ring_sample(buffers.main, k_batch, cfg.batch_size)
         state, metrics = sac.train_critics(nets, state, batch, batch, k_critic)
-        inp = meta_inputs(state, batch["obs"], buffers, k_meta, cfg.batch_size)
+        # RCPO-MetaSAC has no ε step, so no resampled B' (only D₀'s states enter J_α).
+        inp = meta_inputs(state, batch["obs"], buffers, k_meta, cfg.batch_size, with_epsilon_batch=False)
         alpha = jnp.exp(state.log_alpha)
         # ε' = 0 turns J_α of Eq. 3.6 into E_D₀[Q_r − ν Q_c] = E_D₀[Q̂]; ν is the actor step's.
         (j_alpha, (actor, actor_opt, nu, aux)), g_alpha = jax.value_and_grad(alpha_objective, has_aux=True)(

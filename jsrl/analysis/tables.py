@@ -107,6 +107,7 @@ class Run:
     rows: list = field(default_factory=list)
     total_steps: float | None = None  # the run's configured length (config.json loop.total_steps)
     loop: dict | None = None  # config.json's loop settings
+    defaults: dict | None = None  # config.json's hparam_defaults (None in directories older than it)
     as_algorithm: str | None = None  # set by ``algorithms``: the registered algorithm it is labelled by
     label_extra: str = ""  # set by ``split_configs``: "key=value ..." of leaves its namesakes differ in
 
@@ -115,9 +116,19 @@ class Run:
         """The method: the algorithm, or "algo key=value ..." for a sweep point, with the
         registered algorithm a value *is* in place of the algorithm (``jsrl.variants``:
         meta_sac_lag at epsilon_nl_weight=1 is meta_sac_lag_nl), so it pools with that
-        algorithm's own runs."""
+        algorithm's own runs; then the unswept leaves set away from the algorithm's defaults
+        (:meth:`changed`: a lone ``--set delta=300`` run is "sorl delta=300"), then
+        :func:`split_configs`' leaves."""
         base = self.as_algorithm if self.as_algorithm is not None else method_label(self.algo, self.sweep)
-        return f"{base} {self.label_extra}" if self.label_extra else base
+        return " ".join(part for part in (base, self.changed(), self.label_extra) if part)
+
+    def changed(self) -> str:
+        """"key=value ..." of the unswept hyperparameters that differ from the algorithm's defaults
+        for the run's task and length (config.json's hparam_defaults; "" when it has none)."""
+        if not self.defaults:
+            return ""
+        return " ".join(f"{k}={float(v):g}" for k, v in sorted(self.hparams.items())
+                        if k not in self.sweep and k in self.defaults and float(v) != float(self.defaults[k]))
 
     def config(self) -> dict:
         """The hyperparameters the run trained with: config.json's, with its sweep point's values.
@@ -177,6 +188,8 @@ def load_runs(run_dir: str) -> list[Run]:
         algo, env, hparams = cfg["algo"], cfg["env"], dict(cfg.get("hparams", {}))
         loop = cfg.get("loop") or {}
         total_steps = loop.get("total_steps")
+        defaults = cfg.get("hparam_defaults")
+        defaults = {k: float(v) for k, v in defaults.items()} if defaults is not None else None
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise RunDirError(f"{run_dir}: config.json is corrupt ({type(e).__name__}: {e})") from None
     runs: dict[int, Run] = {}
@@ -188,7 +201,8 @@ def load_runs(run_dir: str) -> list[Run]:
             i = int(row["run"])
             if i not in runs:
                 runs[i] = Run(run_dir, algo, env, i, int(row.get("seed", i)), {k: row.get(k) for k in swept}, hparams,
-                              total_steps=float(total_steps) if total_steps is not None else None, loop=loop)
+                              total_steps=float(total_steps) if total_steps is not None else None, loop=loop,
+                              defaults=defaults)
             runs[i].rows.append(row)
     if not runs:
         raise RunDirError(f"{run_dir}: metrics.csv has no rows (the run wrote no chunk)")
@@ -230,7 +244,8 @@ def split_configs(runs: list[Run]) -> list[Run]:
     directories of ``sorl``, one with ``--set delta=300``) must not pool as seeds of one method:
     each gets the leaves that differ within its name's group appended ("sorl delta=300" beside
     "sorl delta=50"). A leaf missing from a run's config.json (a directory older than the leaf)
-    counts as agreeing: new leaves default to the behaviour that came before them."""
+    counts as agreeing: new leaves default to the behaviour that came before them. Leaves the
+    label already names (:meth:`Run.changed`) are not named twice."""
     groups: dict[tuple[str, str], list[int]] = {}
     for i, r in enumerate(runs):
         groups.setdefault((r.env, r.label), []).append(i)
@@ -238,7 +253,8 @@ def split_configs(runs: list[Run]) -> list[Run]:
     for members in groups.values():
         configs = [runs[i].config() for i in members]
         keys = sorted(set().union(*configs))
-        differing = [k for k in keys if len({c[k] for c in configs if k in c}) > 1]
+        named = set().union(*({part.split("=", 1)[0] for part in runs[i].changed().split()} for i in members))
+        differing = [k for k in keys if k not in named and len({c[k] for c in configs if k in c}) > 1]
         if differing:
             for i, c in zip(members, configs):
                 out[i] = replace(runs[i], label_extra=" ".join(f"{k}={_value_text(c[k])}" for k in differing if k in c))
