@@ -45,7 +45,9 @@ Aggregation over seeds: mean and population std (``ddof=0``, as in
 ``summary.json``) of the finite per-seed values; ``n`` counts them. Runs of
 the same (task, method) from several directories are pooled as more seeds when
 they trained with the same hyperparameters; otherwise the leaves they differ in
-are appended to the method name (:func:`split_configs`), so they stay apart.
+are appended to the method name (:func:`split_configs`), so they stay apart. A run
+that set a leaf away from its algorithm's default for the task (config.json's
+``hparam_defaults``) has that leaf in its name even alone (:meth:`Run.changed`).
 In the wide (Table 3.3) table the best mean per task is bold: highest J_r,
 lowest J_c.
 """
