@@ -308,8 +308,13 @@ def build_config(
     if loop.total_steps < loop.chunk_steps:
         loop = dataclasses.replace(loop, chunk_steps=max(loop.num_envs, loop.total_steps // loop.num_envs * loop.num_envs))
     hparams = _run_length_defaults(groups["hparams"], loop, {k.strip() for k, _ in assignments})
-    defaults = _run_length_defaults(default_hparams(algo, env), loop, set())
-    return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec, defaults)
+    return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec, run_defaults(algo, env, loop))
+
+
+def run_defaults(algo: str, env: str, loop: LoopConfig) -> dict[str, float]:
+    """The hyperparameters ``algo`` trains with on ``env`` for a run of ``loop`` when nothing is
+    set: :func:`default_hparams` with the leaves whose default is a length of the run."""
+    return _run_length_defaults(default_hparams(algo, env), loop, set())
 
 
 def _run_length_defaults(hparams: dict[str, float], loop: LoopConfig, given: set[str]) -> dict[str, float]:

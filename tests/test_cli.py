@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import jax
 import pytest
 
 from jsrl import config
@@ -118,7 +119,46 @@ def test_resume_of_a_run_with_other_hyperparameters_is_refused(tmp_path, capsys)
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     code, err = _err(capsys, ["--resume", str(tmp_path)])
     assert code == 2 and len(err) == 1, err
-    assert "missing epsilon_nl_weight; unknown old_knob" in err[0] and "another jsrl version" in err[0]
+    assert "unknown old_knob" in err[0] and "another jsrl version" in err[0]
+
+
+def test_a_checkpoint_older_than_a_hyperparameter_leaf_resumes_with_its_default(full_run, tmp_path, capsys):
+    """A run begun before sac_lag had its nu_lr leaf (config.json and checkpoint without it,
+    the checkpoint's meta without hparam_keys, as older versions wrote them) resumes with the
+    leaf at its default (jsrl.train.hparam_migration) and finishes exactly as the run that had
+    it all along; config.json stays as the run began, and the new checkpoint lists the leaf."""
+    import shutil
+
+    from jsrl.train import checkpoint as ckpt
+    from jsrl.train import hparam_migration
+    from jsrl.train.runner import build_trainer, load_run_config
+
+    full, *_ = full_run
+    cut = tmp_path / "old"
+    shutil.copytree(full, cut)
+    (cut / "summary.json").unlink()
+    cfg = load_run_config(str(cut))
+    trainer, _, hp, keys = build_trainer(cfg)
+    template = jax.eval_shape(jax.vmap(trainer.init), keys, hp)
+    step = sorted(ckpt.listed_steps(str(cut / "checkpoints")))[-2]  # one chunk before the end
+    state, meta, _ = ckpt.restore(str(cut / "checkpoints"), template, step)
+    held = set(hp) - {"nu_lr"}
+    assert hparam_migration.count(state, set(hp)) == 1
+    shutil.rmtree(cut / "checkpoints")
+    old = ckpt.Checkpointer(str(cut / "checkpoints"))
+    old.save(step, hparam_migration.without(state, set(hp), held), {k: v for k, v in meta.items() if k != "hparam_keys"})
+    old.close()
+    config_json = json.loads((cut / "config.json").read_text())
+    del config_json["hparams"]["nu_lr"], config_json["hparam_defaults"]
+    (cut / "config.json").write_text(json.dumps(config_json))
+    before = (cut / "config.json").read_bytes()
+
+    code, err = _err(capsys, ["--resume", str(cut)])
+    assert code == 0, err
+    assert any(f"predates nu_lr: resuming with the default nu_lr={cfg.hparams['nu_lr']:g}" in line for line in err), err
+    assert _final_rows(cut)[0] == _final_rows(full)[0]
+    assert (cut / "config.json").read_bytes() == before
+    assert "nu_lr" in ckpt.read_meta(str(cut / "checkpoints"))[1]["hparam_keys"]
 
 
 def test_help_lists_every_algorithm_and_task(capsys):

@@ -8,7 +8,9 @@ the previous checkpoint intact and loadable.
 
 Leaves are stored as a flat list and restored into the tree structure of a
 freshly built state, so any registered pytree (Flax structs, Brax states)
-round-trips without orbax needing to know its classes.
+round-trips without orbax needing to know its classes. The meta also lists the
+hyperparameter leaves the state holds (``hparam_keys``), so a later jsrl whose algorithm has
+more of them can restore it (:mod:`jsrl.train.hparam_migration`).
 """
 
 from __future__ import annotations
@@ -74,6 +76,31 @@ def _host_sharding():
     return jax.sharding.SingleDeviceSharding(device)
 
 
+def _open(directory: str) -> ocp.CheckpointManager:
+    if not os.path.isdir(directory):
+        raise CheckpointError(f"no checkpoint directory at {directory}")
+    return _manager(directory, create=False)
+
+
+def _read_meta(mngr, directory: str, step: int | None) -> tuple[int, dict]:
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise CheckpointError(f"no complete checkpoint in {directory}")
+    try:
+        return step, dict(mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
+    except Exception as e:  # orbax raises many types for damaged files
+        raise CheckpointError(f"checkpoint {step} in {directory} is unreadable: {type(e).__name__}: {e}") from None
+
+
+def read_meta(directory: str, step: int | None = None) -> tuple[int, dict]:
+    """``(step, meta)`` of the latest (or the given) checkpoint, without reading its arrays."""
+    mngr = _open(directory)
+    try:
+        return _read_meta(mngr, directory, step)
+    finally:
+        mngr.close()
+
+
 def restore(directory: str, template, step: int | None = None):
     """Restore ``(state, meta)``; ``template`` is a state (or its ``eval_shape``) of the same
     structure whose leaves have the run axis first, one row per real run.
@@ -84,17 +111,9 @@ def restore(directory: str, template, step: int | None = None):
     exactly the real runs. Every process reads the whole state into host memory (the runner
     pads it there for its own device count and places each run's rows where they belong).
     """
-    if not os.path.isdir(directory):
-        raise CheckpointError(f"no checkpoint directory at {directory}")
-    mngr = _manager(directory, create=False)
+    mngr = _open(directory)
     try:
-        step = mngr.latest_step() if step is None else step
-        if step is None:
-            raise CheckpointError(f"no complete checkpoint in {directory}")
-        try:
-            meta = dict(mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
-        except Exception as e:  # orbax raises many types for damaged files
-            raise CheckpointError(f"checkpoint {step} in {directory} is unreadable: {type(e).__name__}: {e}") from None
+        step, meta = _read_meta(mngr, directory, step)
         rows = meta.get("padded_runs")
         leaves_t, treedef = jax.tree_util.tree_flatten(template)
         host = _host_sharding()

@@ -13,6 +13,7 @@ logged and checkpointed first; a second Ctrl-C aborts at once).
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import math
@@ -27,9 +28,9 @@ import numpy as np
 
 from jsrl import sweeps
 from jsrl.agents.base import Spec
-from jsrl.config import ALGOS, ConfigError, RunConfig, default_hparams, dump
+from jsrl.config import ALGOS, ConfigError, RunConfig, default_hparams, dump, run_defaults
 from jsrl.train import checkpoint as ckpt
-from jsrl.train import hosts, sharding
+from jsrl.train import hosts, hparam_migration, sharding
 from jsrl.train.logging import MetricsWriter, Progress
 from jsrl.train.loop import make_train
 
@@ -185,7 +186,9 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     hosts.barrier("jsrl: run directory checked")  # every process has read it before process 0 writes
     setup_error = None
     try:
-        if main_process:
+        # A resumed run keeps its config.json as written: it is what the run began with (a leaf
+        # added since, at its default, is not in it; jsrl.train.hparam_migration).
+        if main_process and not resume:
             os.makedirs(run_dir, exist_ok=True)
             with open(os.path.join(run_dir, "config.json"), "w") as f:
                 f.write(dump(cfg))
@@ -208,7 +211,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
     t_compile = time.time()
     if resume:
         template = jax.eval_shape(jax.vmap(trainer.init), keys, hp)  # unpadded: restore keeps the real runs' rows
-        state, meta, step = ckpt.restore(ckpt_dir, template)
+        state, meta, step = _restore(ckpt_dir, run_dir, template, hp, stream)
         state = placement.put(sharding.pad(state, n_padded))
         start_chunk = int(meta["chunk"])
         writer.truncate_after(start_chunk * loop.chunk_steps)
@@ -273,7 +276,7 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
                     # The padded state as it lies on the devices (checkpoint.restore drops the padding):
                     # slicing it off first would gather every leaf onto every device.
                     checkpointer.save(steps, state, {"chunk": c + 1, "env_steps": steps, "runs": n_runs,
-                                                     "padded_runs": n_padded})
+                                                     "padded_runs": n_padded, "hparam_keys": sorted(hp)})
                 except Exception as e:  # disk full, permissions, orbax refusing a leaf...
                     save_error = f"{type(e).__name__}: {e}"
                 if hosts.any_process(save_error is not None):
@@ -371,6 +374,30 @@ class _GracefulStop:
             signal.signal(sig, handler)
 
 
+def _restore(ckpt_dir: str, run_dir: str, template, hp: dict, stream):
+    """``ckpt.restore`` of the latest checkpoint, with the hyperparameter leaves it predates
+    added at their defaults (``hp``: this run's values, one per run). Which leaves the
+    checkpoint holds is its meta ``hparam_keys``; a checkpoint older than that record holds
+    config.json's hparams (a resume never rewrites config.json)."""
+    _, meta = ckpt.read_meta(ckpt_dir)
+    held = meta.get("hparam_keys")
+    if held is None:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            held = list(json.load(f)["hparams"])
+    held, added = set(held), sorted(set(hp) - set(held))
+    if not added:
+        return ckpt.restore(ckpt_dir, template)
+    if hparam_migration.count(template, set(hp)) == 0:
+        raise ConfigError(f"--resume {run_dir}: the checkpoint predates {', '.join(added)}, and this state "
+                          "holds no hyperparameter dict to add them to; resume it with the jsrl that began it")
+    state, meta, step = ckpt.restore(ckpt_dir, hparam_migration.without(template, set(hp), held))
+    state = hparam_migration.with_values(state, held, template, {k: np.asarray(hp[k]) for k in added})
+    values = ", ".join(f"{k}={float(np.asarray(hp[k]).reshape(-1)[0]):g}" for k in added)
+    print(f"the checkpoint predates {', '.join(added)}: resuming with the default{'s' if len(added) > 1 else ''} "
+          f"{values}, which reproduce{'s' if len(added) == 1 else ''} what the run did before", file=stream)
+    return state, meta, step
+
+
 def load_run_config(run_dir: str) -> RunConfig:
     path = os.path.join(run_dir, "config.json")
     if not os.path.isdir(run_dir):
@@ -384,15 +411,17 @@ def load_run_config(run_dir: str) -> RunConfig:
         raise ConfigError(f"--resume {run_dir}: config.json is corrupt ({type(e).__name__}: {e})") from None
     if cfg.algo not in ALGOS:
         raise ConfigError(f"--resume {run_dir}: unknown algorithm {cfg.algo!r} in config.json")
-    # A run started by a jsrl whose algorithm had other hyperparameters (e.g. before
-    # meta_sac_lag's epsilon_nl_weight leaf) has a state this version cannot load or update.
+    # A run started by a jsrl whose algorithm has since lost a hyperparameter has a state this
+    # version cannot update. One started before a leaf was added resumes with that leaf at its
+    # default, which reproduces what the algorithm did before it (jsrl.train.hparam_migration).
     expected, stored = set(default_hparams(cfg.algo)), set(cfg.hparams)
-    if expected != stored:
-        diff = "; ".join(part for part in (
-            f"missing {', '.join(sorted(expected - stored))}" if expected - stored else "",
-            f"unknown {', '.join(sorted(stored - expected))}" if stored - expected else "") if part)
-        raise ConfigError(f"--resume {run_dir}: its {cfg.algo} hyperparameters are not this version's ({diff}); "
-                          "it was started by another jsrl version, so resume it with that one")
+    if stored - expected:
+        raise ConfigError(f"--resume {run_dir}: its {cfg.algo} hyperparameters are not this version's "
+                          f"(unknown {', '.join(sorted(stored - expected))}); it was started by another jsrl "
+                          "version, so resume it with that one")
+    if expected - stored:
+        defaults = run_defaults(cfg.algo, cfg.env, cfg.loop)
+        cfg = dataclasses.replace(cfg, hparams={**{k: defaults[k] for k in expected - stored}, **cfg.hparams})
     if ckpt.latest_step(os.path.join(run_dir, "checkpoints")) is None:
         raise ConfigError(f"--resume {run_dir}: no complete checkpoint to resume from")
     return cfg
