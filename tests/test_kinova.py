@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 import signal
+import time
+import types
 
 import jax
 import jax.numpy as jnp
@@ -19,7 +21,7 @@ import pytest
 from jsrl.envs import kinova, make_env
 from jsrl.envs import pour_coffee as pc
 from jsrl.envs.kinova import gen3
-from jsrl.envs.kinova.client import SimulatedArm
+from jsrl.envs.kinova.client import KortexArm, SimulatedArm
 from jsrl.envs.kinova.real_arm import SafetyLimits, guard_twist
 
 N = 8
@@ -27,9 +29,9 @@ ACTIONS = jnp.array([[0.3, -0.5, -0.2, 0.0], [0.4, -0.5, -0.2, 0.1], [0.4, -0.4,
                      [0.5, -0.3, 0.0, 0.1], [0.4, -0.3, 0.1, 0.0], [0.3, -0.2, 0.1, -0.1], [0.2, -0.2, 0.0, -0.2]])
 
 
-def real_env(arm=None, setting="pour_coffee_real", **kw):
+def real_env(arm=None, setting="pour_coffee_real", episode_length=50, **kw):
     arm = SimulatedArm() if arm is None else arm
-    env = kinova.make_real_arm_env(arm, setting, episode_length=50, handle_signals=False, **kw)
+    env = kinova.make_real_arm_env(arm, setting, episode_length=episode_length, handle_signals=False, **kw)
     return env, arm
 
 
@@ -161,13 +163,56 @@ def test_the_arm_is_stopped_at_a_violation():
     try:
         # Full speed along +x, then full reversal: Ẍ = 4 m/s² > g·tan(β_rim) = 3.68 m/s², a spill.
         jerk = jnp.array([[1.0, 0, 0, 0], [-1.0, 0, 0, 0]] + [[0.0, 0, 0, 0]] * 2)
-        _, (_, _, cost, _, spill) = jax.device_get(rollout_fn(env)(jax.random.PRNGKey(0), jerk))
+        _, (_, _, cost, sent, spill) = jax.device_get(rollout_fn(env)(jax.random.PRNGKey(0), jerk))
         assert spill[1] == 1.0 and cost[1] == 1.0 and cost[0] == 0.0
+        # The stop holds: the two steps the scan runs past the violation send nothing.
         events = [e["event"] for e in env.task.log]
-        assert events[:4] == ["reset", "step", "step", "stop_on_violation"]
-        assert arm.stops >= 1
+        assert events == ["reset", "step", "step", "stop_on_violation", "held", "held"]
+        assert len(arm.sent) == 2 and arm.stops == 1
+        assert np.all(sent[2:] == 0.0)
     finally:
         env.task.close()
+
+
+def test_the_arm_is_stopped_and_held_at_the_time_limit():
+    """A time-limit truncation ends the episode as a violation does: the arm is stopped after the
+    last step (it used to keep the last twist) and steps past it send nothing until reset."""
+    env, arm = real_env(episode_length=3)
+    try:
+        gentle = jnp.tile(jnp.array([[0.2, 0.0, 0.0, 0.0]]), (5, 1))
+        _, (_, _, cost, sent, _) = jax.device_get(rollout_fn(env)(jax.random.PRNGKey(0), gentle))
+        assert np.all(cost == 0.0)
+        events = [e["event"] for e in env.task.log]
+        assert events == ["reset", "step", "step", "step", "stop_at_time_limit", "held", "held"]
+        assert len(arm.sent) == 3 and arm.stops == 1 and np.all(sent[3:] == 0.0)
+        jax.block_until_ready(jax.jit(env.reset)(jax.random.PRNGKey(1)))  # a reset releases the hold
+        assert env.task._held is False
+    finally:
+        env.task.close()
+
+
+def test_the_box_clamp_covers_the_time_a_twist_stays_in_force():
+    """A client whose twist runs until its watchdog (twist_horizon) is clamped over that horizon,
+    not the 0.1-s step: from 12 cm, 0.35 m/s down for 0.4 s would end 2 cm below the 10-cm floor."""
+    limits = SafetyLimits()
+    down = np.array([0.0, 0.0, -0.35, 0.0, 0.0, 0.0])
+    z = limits.box[2][0] + 0.02
+    assert z + guard_twist(down, [0.5, 0.0, z], limits, 0.1)[2] * 0.4 < limits.box[2][0]  # over dt only
+    v = guard_twist(down, [0.5, 0.0, z], limits, 0.4)[2]
+    np.testing.assert_allclose(z + v * 0.4, limits.box[2][0])
+
+    class WatchdogArm(SimulatedArm):
+        def twist_horizon(self, duration):
+            return duration + 0.3
+
+    task = kinova.RealArmTask(WatchdogArm(), handle_signals=False)
+    try:
+        assert task._twist_horizon() == pytest.approx(0.4)
+        plain = kinova.RealArmTask(SimulatedArm(), handle_signals=False)
+        assert plain._twist_horizon() == pytest.approx(pc.DT)
+        plain.close()
+    finally:
+        task.close()
 
 
 def test_vmap_over_arms_is_refused():
@@ -210,3 +255,147 @@ def test_clients_and_the_kortex_dependency():
             kinova.KortexArm("192.168.1.10")
     else:  # pragma: no cover - only where Kinova's package is installed
         pytest.skip("kortex_api is installed; not connecting to an arm from the tests")
+
+
+# --- KortexArm against a stand-in for Kinova's kortex_api ----------------------
+
+
+class _Msg(types.SimpleNamespace):
+    """A protobuf message stand-in: attributes on demand, repeated fields by ``add``."""
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        value = _Msg()
+        setattr(self, name, value)
+        return value
+
+    def add(self):
+        self.__dict__.setdefault("items", []).append(_Msg())
+        return self.items[-1]
+
+
+@pytest.fixture
+def fake_kortex(monkeypatch):
+    """Installs a minimal ``kortex_api`` in sys.modules; ``world`` records what reached the "arm"."""
+    import sys
+
+    world = types.SimpleNamespace(calls=[], fail_port=None, home_event="END", router_errors=[])
+
+    class Transport:
+        def connect(self, ip, port):
+            self.port = port
+            if port == world.fail_port:
+                raise OSError("connection refused")
+            world.calls.append(("connect", port))
+
+        def disconnect(self):
+            world.calls.append(("disconnect", getattr(self, "port", None)))
+
+    class Router:
+        def __init__(self, transport, on_error):
+            self.transport = transport
+            world.router_errors.append(on_error)
+
+    class Session:
+        def __init__(self, router):
+            self.router = router
+
+        def CreateSession(self, info):
+            world.calls.append(("session", self.router.transport.port))
+
+        def CloseSession(self):
+            world.calls.append(("close_session", self.router.transport.port))
+
+    class Base:
+        def __init__(self, router):
+            self.handlers = []
+
+        def SetServoingMode(self, mode):
+            pass
+
+        def SendTwistCommand(self, cmd):
+            world.calls.append(("twist", cmd))
+
+        def Stop(self):
+            world.calls.append(("stop",))
+
+        def OnNotificationActionTopic(self, callback, options):
+            self.handlers.append(callback)
+            return len(self.handlers)
+
+        def ExecuteAction(self, action):
+            world.calls.append(("execute", action.name))
+            for cb in self.handlers:
+                cb(types.SimpleNamespace(action_event=world.home_event))
+
+        def Unsubscribe(self, handle):
+            pass
+
+    class Cyclic:
+        def __init__(self, router):
+            pass
+
+        def RefreshFeedback(self):
+            deg = np.rad2deg(np.asarray(gen3.HOME_Q)) % 360.0
+            return types.SimpleNamespace(actuators=[types.SimpleNamespace(position=d, velocity=0.0) for d in deg])
+
+    base_pb2 = types.SimpleNamespace(ServoingModeInformation=_Msg, SINGLE_LEVEL_SERVOING=2, TwistCommand=_Msg,
+                                     CARTESIAN_REFERENCE_FRAME_BASE=1, Action=_Msg, NotificationOptions=_Msg,
+                                     ACTION_END="END", ACTION_ABORT="ABORT")
+    modules = {
+        "kortex_api": types.ModuleType("kortex_api"),
+        "kortex_api.autogen": types.ModuleType("kortex_api.autogen"),
+        "kortex_api.autogen.client_stubs": types.ModuleType("kortex_api.autogen.client_stubs"),
+        "kortex_api.autogen.client_stubs.BaseClientRpc": types.SimpleNamespace(BaseClient=Base),
+        "kortex_api.autogen.client_stubs.BaseCyclicClientRpc": types.SimpleNamespace(BaseCyclicClient=Cyclic),
+        "kortex_api.autogen.messages": types.SimpleNamespace(Base_pb2=base_pb2,
+                                                             Session_pb2=types.SimpleNamespace(CreateSessionInfo=_Msg)),
+        "kortex_api.RouterClient": types.SimpleNamespace(RouterClient=Router),
+        "kortex_api.SessionManager": types.SimpleNamespace(SessionManager=Session),
+        "kortex_api.TCPTransport": types.SimpleNamespace(TCPTransport=Transport),
+        "kortex_api.UDPTransport": types.SimpleNamespace(UDPTransport=Transport),
+    }
+    for name, module in modules.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    return world
+
+
+def test_kortex_arm_connection_failure_names_the_port_and_closes_what_was_opened(fake_kortex):
+    fake_kortex.fail_port = 10001
+    with pytest.raises(ConnectionError, match=r"10\.0\.0\.5:10001.*connection refused"):
+        KortexArm("10.0.0.5")
+    assert ("close_session", 10000) in fake_kortex.calls and ("disconnect", 10000) in fake_kortex.calls
+
+
+def test_kortex_arm_units_watchdog_and_faults(fake_kortex):
+    arm = KortexArm("10.0.0.5", watchdog_s=0.05)
+    try:
+        assert arm.twist_horizon(0.1) == pytest.approx(0.15)
+        arm.send_twist(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), 0.01)
+        cmd = [c for c in fake_kortex.calls if c[0] == "twist"][-1][1]
+        assert cmd.twist.angular_z == pytest.approx(np.rad2deg(1.0))  # Kortex takes deg/s
+        time.sleep(0.3)
+        assert fake_kortex.calls[-1] == ("stop",)  # the watchdog stopped the arm
+        # An error the router reports between commands: the next command stops instead of driving.
+        fake_kortex.router_errors[0]("link lost")
+        with pytest.raises(RuntimeError, match="link lost"):
+            arm.send_twist(np.zeros(6), 0.01)
+        assert fake_kortex.calls[-1] == ("stop",)
+    finally:
+        arm.close()
+
+
+def test_kortex_arm_home_cancels_the_watchdog_and_raises_when_aborted(fake_kortex):
+    arm = KortexArm("10.0.0.5", watchdog_s=0.05)
+    try:
+        arm.send_twist(np.array([0.05, 0, 0, 0, 0, 0]), 0.0)
+        arm.home()  # right after a step: its watchdog must not fire during the move
+        n = len(fake_kortex.calls)
+        time.sleep(0.3)
+        assert fake_kortex.calls[n:] == [] and ("execute", "jsrl pour_coffee home") in fake_kortex.calls
+        fake_kortex.home_event = "ABORT"
+        with pytest.raises(RuntimeError, match="aborted"):
+            arm.home()
+    finally:
+        arm.close()

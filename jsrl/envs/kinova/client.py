@@ -66,7 +66,13 @@ class ArmClient(Protocol):
         """Stop all motion now (zero twist). Must be safe to call at any time, repeatedly."""
 
     def home(self) -> None:
-        """Move to the start configuration :data:`~jsrl.envs.kinova.gen3.HOME_Q` and wait."""
+        """Move to the start configuration :data:`~jsrl.envs.kinova.gen3.HOME_Q` and wait;
+        raise if it is not reached."""
+
+    # Optional: ``twist_horizon(duration) -> float``, the longest a twist sent for ``duration``
+    # can stay in force (a twist that runs until the next command, stopped by a watchdog, lasts
+    # duration + the watchdog's delay). RealArmTask keeps the cup in its box over that long;
+    # without it, over ``duration``.
 
 
 class _CupKinematics:
@@ -177,10 +183,15 @@ class KortexArm:
       parameters, :mod:`jsrl.envs.kinova.gen3`) and its velocity J(q)·q̇, so the
       cup frame is the twin's whatever tool transform the arm has configured.
     * :meth:`stop`: ``BaseClient.Stop()``.
-    * :meth:`home`: ``BaseClient.ExecuteAction`` of a ``reach_joint_angles`` action to
+    * :meth:`home`: cancels the watchdog (a stop landing during the move would abort it),
+      then ``BaseClient.ExecuteAction`` of a ``reach_joint_angles`` action to
       :data:`~jsrl.envs.kinova.gen3.HOME_Q`, waiting on ``OnNotificationActionTopic`` for
-      ``ACTION_END`` / ``ACTION_ABORT`` (then ``Unsubscribe``).
+      ``ACTION_END`` (returns) or ``ACTION_ABORT`` (raises), then ``Unsubscribe``.
     * :meth:`close`: ``Stop``, ``CloseSession`` and ``disconnect`` on both.
+
+    Errors: a failed connection names ``ip:port`` and closes what was already opened; an
+    error the router reports asynchronously, or a watchdog stop that failed, is raised by
+    the next :meth:`send_twist` (the arm is not driven on after either).
 
     The twist's linear part is sent for the point the arm's tool frame sits at:
     ``tool_offset`` (m along the flange's z axis, 0 = a bare flange, Kortex'
@@ -196,24 +207,46 @@ class KortexArm:
         self.home_timeout_s = float(home_timeout_s)
         self._timer: threading.Timer | None = None
         self._lock = threading.Lock()
+        self._fault: str | None = None  # set by the router's error callback or a failed watchdog stop
         k = self._k
         self._links = []
         for transport_cls, port in ((k["TCPTransport"], 10000), (k["UDPTransport"], 10001)):
-            transport = transport_cls()
-            router = k["RouterClient"](transport, lambda err: None)
-            transport.connect(ip, port)
-            info = k["Session_pb2"].CreateSessionInfo()
-            info.username, info.password = username, password
-            info.session_inactivity_timeout = 60000  # ms
-            info.connection_inactivity_timeout = 2000  # ms: the arm stops if we vanish
-            session = k["SessionManager"](router)
-            session.CreateSession(info)
+            transport, session = transport_cls(), None
+            try:
+                router = k["RouterClient"](transport, self._on_router_error)
+                transport.connect(ip, port)
+                info = k["Session_pb2"].CreateSessionInfo()
+                info.username, info.password = username, password
+                info.session_inactivity_timeout = 60000  # ms
+                info.connection_inactivity_timeout = 2000  # ms: the arm stops if we vanish
+                session = k["SessionManager"](router)
+                session.CreateSession(info)
+            except Exception as e:
+                try:  # what was opened so far (the TCP session when UDP fails)
+                    self._close_links([*self._links, (transport, None, None)])
+                except Exception:  # noqa: S110 - the connection error below is the one to report
+                    pass
+                raise ConnectionError(f"cannot open a Kortex session with the arm at {ip}:{port}: "
+                                      f"{type(e).__name__}: {e}") from e
             self._links.append((transport, router, session))
         self.base = k["BaseClient"](self._links[0][1])
         self.cyclic = k["BaseCyclicClient"](self._links[1][1])
         mode = k["Base_pb2"].ServoingModeInformation()
         mode.servoing_mode = k["Base_pb2"].SINGLE_LEVEL_SERVOING
         self.base.SetServoingMode(mode)
+
+    def _on_router_error(self, err) -> None:
+        self._fault = f"the Kortex router reported an error: {err}"
+
+    def twist_horizon(self, duration: float) -> float:
+        """A twist runs until the next command; the watchdog stops it ``watchdog_s`` after ``duration``."""
+        return float(duration) + self.watchdog_s
+
+    def _watchdog(self) -> None:
+        try:
+            self.stop()
+        except Exception as e:  # in the timer thread: keep it for the next command to raise
+            self._fault = f"the watchdog's stop failed: {type(e).__name__}: {e}"
 
     def _joints(self):
         fb = self.cyclic.RefreshFeedback()
@@ -235,10 +268,14 @@ class KortexArm:
         cmd.twist.linear_x, cmd.twist.linear_y, cmd.twist.linear_z = (float(x) for x in v_tool)
         cmd.twist.angular_x, cmd.twist.angular_y, cmd.twist.angular_z = (float(x) for x in np.rad2deg(w))
         with self._lock:
+            if self._fault is not None:
+                fault, self._fault = self._fault, None
+                self.stop()
+                raise RuntimeError(f"not sending the twist: {fault}")
             if self._timer is not None:
                 self._timer.cancel()
             self.base.SendTwistCommand(cmd)
-            self._timer = threading.Timer(duration + self.watchdog_s, self.stop)
+            self._timer = threading.Timer(self.twist_horizon(duration), self._watchdog)
             self._timer.daemon = True
             self._timer.start()
         time.sleep(duration)
@@ -262,25 +299,43 @@ class KortexArm:
         for i, value in enumerate(np.rad2deg(gen3.HOME_Q) % 360.0):
             angle = action.reach_joint_angles.joint_angles.joint_angles.add()
             angle.joint_identifier, angle.value = i, float(value)
-        done = threading.Event()
+        done, events = threading.Event(), []
 
         def on_action(notification, done=done):
             if notification.action_event in (b.ACTION_END, b.ACTION_ABORT):
+                events.append(notification.action_event)
                 done.set()
 
+        with self._lock:  # the last step's watchdog must not stop (abort) the move home
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
         handle = self.base.OnNotificationActionTopic(on_action, b.NotificationOptions())
         try:
             self.base.ExecuteAction(action)
             if not done.wait(self.home_timeout_s):
                 self.base.Stop()
                 raise TimeoutError(f"the arm did not reach home within {self.home_timeout_s} s")
+            if events[0] == b.ACTION_ABORT:
+                raise RuntimeError("the move home was aborted (a stop, a fault or a limit): the arm is not at home")
         finally:
             self.base.Unsubscribe(handle)
+
+    @staticmethod
+    def _close_links(links) -> None:
+        """Close every session and transport, each even if another fails; then raise the first error."""
+        errors = []
+        for transport, _, session in links:
+            for close in ((session.CloseSession,) if session is not None else ()) + (transport.disconnect,):
+                try:
+                    close()
+                except Exception as e:
+                    errors.append(e)
+        if errors:
+            raise errors[0]
 
     def close(self) -> None:
         try:
             self.stop()
         finally:
-            for transport, _, session in self._links:
-                session.CloseSession()
-                transport.disconnect()
+            self._close_links(self._links)

@@ -22,12 +22,20 @@ Safety, on the host, before anything is sent (:func:`guard_twist`):
 * the cup, measured just before sending, must stay in the box ``box``
   (default x ∈ [0.30, 0.85], y ∈ [−0.45, 0.45], z ∈ [0.10, 0.60] m: the twin's
   workspace with the floor raised from 2 to 10 cm, so the mug's bottom stays
-  3 cm above the table): v is clipped per axis so that X + v·dt stays inside.
+  3 cm above the table): v is clipped per axis so that X + v·h stays inside,
+  with h the longest the twist can stay in force: the client's
+  ``twist_horizon(dt)`` where it has one (:class:`~jsrl.envs.kinova.client.KortexArm`:
+  dt + its watchdog's 0.3 s, since a Kortex twist runs until the next command),
+  else dt.
 
 And the arm is stopped (``client.stop()``) when a host callback raises, when
-the step ends in a violation (c = 1), on SIGINT / SIGTERM (the previous
-handler then runs as before), at interpreter exit and on :meth:`close`. The
-limits and the guard are jsrl's choice.
+the step ends the episode (a violation, c = 1, or the time limit when the task
+knows it: :func:`make_real_arm_env` tells it), on SIGINT / SIGTERM (the
+previous handler then runs as before), at interpreter exit and on
+:meth:`close`. A stop at the end of an episode holds until the next reset:
+steps after it send nothing (they read the pose, log ``"held"`` and report a
+zero ``sent_twist``), so a scan that runs past ``done`` cannot start the arm
+again. The limits and the guard are jsrl's choice.
 
 One arm is one env: ``vmap`` over ``reset`` or ``step`` raises a
 ``ValueError`` (jsrl's training loop vmaps over seeds and envs, and resets
@@ -145,7 +153,8 @@ class RealArmTask:
     action_size = pc.PourCoffeeTask.action_size
 
     def __init__(self, client: ArmClient, setting: str | pc.PourCoffeeSetting = "pour_coffee_real",
-                 goal=pc.NOMINAL_GOAL, limits: SafetyLimits = SafetyLimits(), handle_signals: bool = True):
+                 goal=pc.NOMINAL_GOAL, limits: SafetyLimits = SafetyLimits(), handle_signals: bool = True,
+                 episode_length: int | None = None):
         if not isinstance(client, ArmClient):
             raise TypeError(f"{type(client).__name__} is not an ArmClient (send_twist, read_pose, stop, home)")
         self.client = client
@@ -154,6 +163,11 @@ class RealArmTask:
         self.goal = np.asarray(goal, _F32)
         """X_goal (m), fixed: where the user stood the target cup (at X_goal + TARGET_BELOW_GOAL)."""
         self.limits = limits
+        if episode_length is not None and episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
+        self.episode_length = episode_length
+        """Steps after which the arm is stopped (the SafeEnv's time limit); None: only at a violation."""
+        self._held = False  # stopped at the end of an episode: nothing is sent until the next reset
         self.log: list[dict] = []
         """Host-side record of every command: step index, the twist asked for and the one sent."""
         self._uninstall = install_stop_on_signals(self._stop_quietly) if handle_signals else (lambda: None)
@@ -176,13 +190,22 @@ class RealArmTask:
         except BaseException:
             self._stop_quietly()
             raise
+        self._held = False
         self.log.append({"event": "reset"})
         return _arrays(reading)
 
+    def _twist_horizon(self) -> float:
+        horizon = getattr(self.client, "twist_horizon", None)
+        return float(horizon(pc.DT)) if callable(horizon) else pc.DT
+
     def _host_step(self, twist, step_index):
+        asked = np.asarray(twist, np.float64)
         try:
-            asked = np.asarray(twist, np.float64)
-            sent = guard_twist(asked, self.client.read_pose().cup_pos, self.limits, pc.DT)
+            if self._held:  # the episode has ended: the arm stays stopped until reset
+                reading = self.client.read_pose()
+                self.log.append({"event": "held", "step": int(step_index), "asked": asked})
+                return _arrays(reading) + (np.zeros(6, _F32),)
+            sent = guard_twist(asked, self.client.read_pose().cup_pos, self.limits, self._twist_horizon())
             self.client.send_twist(sent, pc.DT)
             reading = self.client.read_pose()
         except BaseException:
@@ -191,10 +214,15 @@ class RealArmTask:
         self.log.append({"event": "step", "step": int(step_index), "asked": asked, "sent": sent})
         return _arrays(reading) + (sent.astype(_F32),)
 
-    def _host_after_step(self, cost):
-        if float(cost) > 0:  # the episode ends here: do not leave the arm moving
+    def _host_after_step(self, cost, steps_done):
+        """Stop the arm, and hold it, when this step ended the episode: a violation, or the last step."""
+        if self._held:
+            return np.zeros((), _F32)
+        timed_out = self.episode_length is not None and int(steps_done) >= self.episode_length
+        if float(cost) > 0 or timed_out:  # do not leave the arm moving
             self._stop_quietly()
-            self.log.append({"event": "stop_on_violation"})
+            self._held = True
+            self.log.append({"event": "stop_on_violation" if float(cost) > 0 else "stop_at_time_limit"})
         return np.zeros((), _F32)
 
     def close(self):
@@ -230,7 +258,7 @@ class RealArmTask:
         goal = jnp.asarray(self.goal)
         clear = self.twin.clearances(self.twin.kinematics(joints, self._target_base()))
         reward, cost, measures, terms = self.twin.evaluate(pos, rot, vel, info["cup_vel"], clear, goal)
-        self._after_call(cost)
+        self._after_call(cost, info["arm_step"] + 1)
         info = {**info, **measures, "cost": cost, "cup_pos": pos, "cup_rot": rot, "cup_vel": vel, "joints": joints,
                 "arm_step": info["arm_step"] + 1, "sent_twist": sent}
         return state.replace(obs=self.twin.observation(pos, rot, vel, goal), reward=reward, done=cost,
@@ -244,7 +272,8 @@ def make_real_arm_env(client: ArmClient, setting: str = "pour_coffee_real", epis
     ``setting`` is any Pour Coffee setting of Table 3.4 (default the thesis'
     real-arm row); ``task_kwargs`` go to :class:`RealArmTask` (``goal``,
     ``limits``, ``handle_signals``). Episodes last ``episode_length`` steps of
-    0.1 s (default 20 s) unless a violation ends them.
+    0.1 s (default 20 s) unless a violation ends them; the task is told the
+    length, so the arm is stopped (and held until reset) at the end of either.
     """
-    return SafeEnv(RealArmTask(client, setting, **task_kwargs), episode_length=episode_length,
-                   name="pour_coffee_real_arm")
+    return SafeEnv(RealArmTask(client, setting, episode_length=episode_length, **task_kwargs),
+                   episode_length=episode_length, name="pour_coffee_real_arm")
