@@ -29,7 +29,7 @@ from jsrl.agents.networks import Actor, TwinCritic, sample_tanh_gaussian
 from jsrl.train.replay import Buffers, ring_sample
 
 SAC_HPARAMS = {
-    "gamma": 0.99,  # reward discount γ (Table 4.2)
+    "gamma": 0.99,  # reward discount γ (γ_r = 0.99 of §3.3.1; Table 4.2 too)
     "tau": 5e-3,  # Polyak factor τ (Eq. 3.8)
     "actor_lr": 1e-4,  # β_φ (Table 4.2)
     "critic_lr": 1e-4,  # reward-critic learning rate

@@ -5,7 +5,9 @@ One update, in the order of Algorithm 1 (without its meta step):
 1. cost critics on Eq. 2.35 (max-of-twins target, Eq. 3.7), reward critics on Eq. 2.26;
 2. ν' = max(0, ν + β_ν (E_B[Q_c(s, a~π_φ)] - ε))  (Eq. 3.11);
 3. φ' descends  E_B[α log π_φ(a|s) - Q_r(s,a) + ν' (Q_c(s,a) - ε)]
-   (the negated Lagrangian of Eq. 3.2 evaluated with ν', Eq. 3.12);
+   (the negated Lagrangian of Eq. 3.2 evaluated with ν', held constant in φ: Eq. 3.12's
+   gradient without the term through ν'(φ), which adds β_ν(Q_c − ε)·∇Q_c, ≈ 1e-3 of ν ≥ 10;
+   Meta SAC-Lag's default does the same, so the two compare like for like);
 4. α by the SACv2 temperature objective (Eq. 2.33); ε is fixed.
 
 Q_r is the min of the twin reward critics and Q_c the max of the twin cost
