@@ -8,6 +8,7 @@ the safety clamp and every stop.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import time
@@ -187,6 +188,31 @@ def test_the_arm_is_stopped_and_held_at_the_time_limit():
         assert len(arm.sent) == 3 and arm.stops == 1 and np.all(sent[3:] == 0.0)
         jax.block_until_ready(jax.jit(env.reset)(jax.random.PRNGKey(1)))  # a reset releases the hold
         assert env.task._held is False
+    finally:
+        env.task.close()
+
+
+class JumpyVelocityArm(SimulatedArm):
+    """Reports a velocity reading far from the step's displacement (an instantaneous J·q̇ can be)."""
+
+    def read_pose(self):
+        r = super().read_pose()
+        return dataclasses.replace(r, cup_vel=r.cup_vel + 5.0)
+
+
+def test_the_step_reports_the_twin_s_velocity_not_the_client_s_reading():
+    """Ẋ_cup is the measured displacement over dt, as in the twin; the client's own velocity
+    reading (here 5 m/s off on every axis) does not enter it."""
+    env, arm = real_env(JumpyVelocityArm())
+    try:
+        s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
+        step = jax.jit(env.step)
+        s1 = step(s0, ACTIONS[0])
+        s2 = step(s1, ACTIONS[1])
+        assert np.all(np.asarray(s0.info["cup_vel"]) == 0.0) and float(s2.info["cost"]) == 0.0  # at rest at home
+        for a, b in ((s0, s1), (s1, s2)):
+            want = (np.asarray(b.info["cup_pos"]) - np.asarray(a.info["cup_pos"])) / pc.DT
+            np.testing.assert_allclose(np.asarray(b.info["cup_vel"]), want, atol=1e-4)
     finally:
         env.task.close()
 

@@ -28,6 +28,11 @@ Safety, on the host, before anything is sent (:func:`guard_twist`):
   dt + its watchdog's 0.3 s, since a Kortex twist runs until the next command),
   else dt.
 
+The cup velocity a step reports is the twin's Ẋ_cup: the measured displacement
+over the step divided by dt (the twin's Ẍ, and so its spill test, difference
+these), not the client's instantaneous reading (:class:`~jsrl.envs.kinova.client.
+KortexArm`'s J·q̇), so that a policy trained on the twin sees the same quantity.
+
 And the arm is stopped (``client.stop()``) when a host callback raises, when
 the step ends the episode (a violation, c = 1, or the time limit when the task
 knows it: :func:`make_real_arm_env` tells it), on SIGINT / SIGTERM (the
@@ -192,7 +197,8 @@ class RealArmTask:
             raise
         self._held = False
         self.log.append({"event": "reset"})
-        return _arrays(reading)
+        # home() has waited for the move to end: the cup is at rest, as in the twin's reset.
+        return _arrays(dataclasses.replace(reading, cup_vel=np.zeros(3)))
 
     def _twist_horizon(self) -> float:
         horizon = getattr(self.client, "twist_horizon", None)
@@ -205,13 +211,18 @@ class RealArmTask:
                 reading = self.client.read_pose()
                 self.log.append({"event": "held", "step": int(step_index), "asked": asked})
                 return _arrays(reading) + (np.zeros(6, _F32),)
-            sent = guard_twist(asked, self.client.read_pose().cup_pos, self.limits, self._twist_horizon())
+            before = self.client.read_pose()
+            sent = guard_twist(asked, before.cup_pos, self.limits, self._twist_horizon())
             self.client.send_twist(sent, pc.DT)
             reading = self.client.read_pose()
         except BaseException:
             self._stop_quietly()
             raise
         self.log.append({"event": "step", "step": int(step_index), "asked": asked, "sent": sent})
+        # Ẋ_cup as the twin defines it: the step's displacement over dt (the twin's Ẍ and its
+        # spill test difference these), not the client's instantaneous velocity (KortexArm: J·q̇).
+        displacement = (np.asarray(reading.cup_pos, np.float64) - np.asarray(before.cup_pos, np.float64)) / pc.DT
+        reading = dataclasses.replace(reading, cup_vel=displacement)
         return _arrays(reading) + (sent.astype(_F32),)
 
     def _host_after_step(self, cost, steps_done):
