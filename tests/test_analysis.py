@@ -169,11 +169,35 @@ def test_a_lone_run_is_named_by_the_leaves_it_set_away_from_the_algorithm_s_defa
                           [({"run": 0, "seed": 0, "delta": 300.0}, one(40.0)[0][1])], sweep=("delta", (300.0,)),
                           hparams=dict(defaults), defaults=defaults)
     assert [r["method"] for r in tables.build_table([swept])["rows"]] == ["sorl delta=300"]
-    # old (delta=300, unnamed) and same (default) share the name "sorl" and split by delta; lone
-    # already names delta and actor_lr, so split_configs adds neither again.
+    # Together, each is named by every leaf that differs among the three (delta, actor_lr).
     t = tables.build_table([lone, same, old])
-    assert sorted(r["method"] for r in t["rows"]) == ["sorl actor_lr=0.001 delta=300", "sorl delta=300",
-                                                      "sorl delta=50"]
+    assert sorted(r["method"] for r in t["rows"]) == [
+        "sorl actor_lr=0.0003 delta=300", "sorl actor_lr=0.0003 delta=50", "sorl actor_lr=0.001 delta=300"]
+    # Two older directories that differ in delta and a newer one that set delta=300 but not their
+    # actor_lr: no two of them may share a name and pool (a second reviewer's case).
+    o = write_run_dir(tmp_path / "o", "sorl", "walker_velocity", one(1.0), hparams={**defaults, "delta": 300.0, "actor_lr": 1e-3})
+    o2 = write_run_dir(tmp_path / "o2", "sorl", "walker_velocity", one(2.0), hparams={**defaults, "actor_lr": 1e-3})
+    new = write_run_dir(tmp_path / "new", "sorl", "walker_velocity", one(3.0), hparams={**defaults, "delta": 300.0},
+                        defaults=defaults)
+    rows = tables.build_table([o, o2, new])["rows"]
+    assert len(rows) == 3 and all(r["J_r"]["n"] == 1 for r in rows), [r["method"] for r in rows]
+
+
+def test_a_leaf_set_to_a_registered_variant_is_named_by_that_algorithm(tmp_path):
+    """``meta_sac_lag --set epsilon_nl_weight=1`` is meta_sac_lag_nl (jsrl.variants), as the same
+    value swept is: it is named so, pools with meta_sac_lag_nl's own runs, and --algorithms-only
+    keeps it as meta_sac_lag_nl, not as meta_sac_lag."""
+    one = lambda ret: [({"run": 0, "seed": 0}, chunks([2] * 3, [1] * 3, [1.0] * 3, {2: (ret, 0.0)}))]
+    base = {"epsilon_nl_weight": 0.0, "epsilon_lr": 1e-3}
+    set_nl = write_run_dir(tmp_path / "set", "meta_sac_lag", "walker_velocity", one(10.0),
+                           hparams={**base, "epsilon_nl_weight": 1.0}, defaults=base)
+    nl = write_run_dir(tmp_path / "nl", "meta_sac_lag_nl", "walker_velocity", one(20.0),
+                       hparams={**base, "epsilon_nl_weight": 1.0}, defaults={**base, "epsilon_nl_weight": 1.0})
+    plain = write_run_dir(tmp_path / "plain", "meta_sac_lag", "walker_velocity", one(30.0), hparams=base, defaults=base)
+    for only in (False, True):
+        t = tables.build_table([set_nl, nl, plain], algorithms_only=only)
+        assert sorted(r["method"] for r in t["rows"]) == ["meta_sac_lag", "meta_sac_lag_nl"], only
+        assert _row(t, "walker_velocity", "meta_sac_lag_nl")["J_r"] == pytest.approx({"mean": 15.0, "std": 5.0, "n": 2})
 
 
 def test_rspo_runs_of_other_lengths_pool_while_each_decays_over_its_own_run(tmp_path):

@@ -201,8 +201,9 @@ class JumpyVelocityArm(SimulatedArm):
 
 
 def test_the_step_reports_the_twin_s_velocity_not_the_client_s_reading():
-    """Ẋ_cup is the measured displacement over dt, as in the twin; the client's own velocity
-    reading (here 5 m/s off on every axis) does not enter it."""
+    """Ẋ_cup is the displacement between reported poses over dt, as in the twin; the client's
+    own velocity reading (here 5 m/s off on every axis) does not enter it, and steps held
+    after the time limit report the stopped arm, not a spurious spill."""
     env, arm = real_env(JumpyVelocityArm())
     try:
         s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
@@ -213,6 +214,12 @@ def test_the_step_reports_the_twin_s_velocity_not_the_client_s_reading():
         for a, b in ((s0, s1), (s1, s2)):
             want = (np.asarray(b.info["cup_pos"]) - np.asarray(a.info["cup_pos"])) / pc.DT
             np.testing.assert_allclose(np.asarray(b.info["cup_vel"]), want, atol=1e-4)
+    finally:
+        env.task.close()
+    env, arm = real_env(JumpyVelocityArm(), episode_length=1)
+    try:
+        _, (_, _, cost, _, _) = jax.device_get(rollout_fn(env)(jax.random.PRNGKey(0), ACTIONS[:3]))
+        assert np.all(cost == 0.0) and [e["event"] for e in env.task.log][-2:] == ["held", "held"]
     finally:
         env.task.close()
 
@@ -423,5 +430,27 @@ def test_kortex_arm_home_cancels_the_watchdog_and_raises_when_aborted(fake_korte
         fake_kortex.home_event = "ABORT"
         with pytest.raises(RuntimeError, match="aborted"):
             arm.home()
+    finally:
+        arm.close()
+
+
+def test_kortex_arm_a_watchdog_already_firing_cannot_stop_the_move_home(fake_kortex):
+    """Cancelling a timer does not stop one whose Stop is already running: home() waits for it,
+    so no Stop lands after ExecuteAction (on an arm it would abort the move)."""
+    arm = KortexArm("10.0.0.5", watchdog_s=0.01)
+    slow = arm.base.Stop
+
+    def slow_stop():
+        time.sleep(0.1)
+        slow()
+
+    arm.base.Stop = slow_stop
+    try:
+        arm.send_twist(np.array([0.05, 0, 0, 0, 0, 0]), 0.0)
+        time.sleep(0.03)  # the watchdog is inside its Stop now
+        arm.home()
+        time.sleep(0.2)
+        names = [c[0] for c in fake_kortex.calls]
+        assert "execute" in names and "stop" not in names[names.index("execute"):], names
     finally:
         arm.close()

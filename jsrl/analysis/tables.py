@@ -111,26 +111,50 @@ class Run:
     loop: dict | None = None  # config.json's loop settings
     defaults: dict | None = None  # config.json's hparam_defaults (None in directories older than it)
     as_algorithm: str | None = None  # set by ``algorithms``: the registered algorithm it is labelled by
-    label_extra: str = ""  # set by ``split_configs``: "key=value ..." of leaves its namesakes differ in
+    label_extra: str | None = None  # set by ``split_configs``: the "key=value ..." that names its configuration
 
     @property
     def label(self) -> str:
         """The method: the algorithm, or "algo key=value ..." for a sweep point, with the
         registered algorithm a value *is* in place of the algorithm (``jsrl.variants``:
-        meta_sac_lag at epsilon_nl_weight=1 is meta_sac_lag_nl), so it pools with that
-        algorithm's own runs; then the unswept leaves set away from the algorithm's defaults
-        (:meth:`changed`: a lone ``--set delta=300`` run is "sorl delta=300"), then
-        :func:`split_configs`' leaves."""
-        base = self.as_algorithm if self.as_algorithm is not None else method_label(self.algo, self.sweep)
-        return " ".join(part for part in (base, self.changed(), self.label_extra) if part)
+        meta_sac_lag at epsilon_nl_weight=1, swept or set, is meta_sac_lag_nl), so it pools with
+        that algorithm's own runs; then "key=value" of the unswept leaves that name its
+        configuration: those :func:`split_configs` found differing among the runs of its
+        algorithm and task, and those set away from the algorithm's defaults (:meth:`changed`:
+        a lone ``--set delta=300`` run is "sorl delta=300")."""
+        if self.as_algorithm is not None:
+            base = self.as_algorithm
+        else:
+            base = method_label(self.algo, self.sweep)
+            named, _ = self._set_alias()
+            if named is not None:  # the sweep applied no alias of its own: --set and --sweep differ in key
+                base = named + base[len(self.algo):]
+        extra = self.label_extra if self.label_extra is not None else self.changed()
+        return f"{base} {extra}" if extra else base
+
+    def _set_alias(self) -> tuple[str | None, str | None]:
+        """(registered algorithm, leaf): what a leaf set away from its default makes this run
+        (``--set epsilon_nl_weight=1`` of meta_sac_lag is meta_sac_lag_nl), or (None, None)."""
+        for k in sorted(self.hparams):
+            if self.defaults and k not in self.sweep and k in self.defaults:
+                v = float(self.hparams[k])
+                if v != float(self.defaults[k]) and (name := alias(self.algo, k, v)) is not None:
+                    return name, k
+        return None, None
+
+    def changed_keys(self) -> list[str]:
+        """The unswept hyperparameters set away from the algorithm's defaults for the run's task
+        and length (config.json's hparam_defaults; none when it has none), but the one that
+        names a registered algorithm (:meth:`_set_alias`)."""
+        if not self.defaults:
+            return []
+        skip = self._set_alias()[1]
+        return [k for k, v in sorted(self.hparams.items()) if k not in self.sweep and k != skip
+                and k in self.defaults and float(v) != float(self.defaults[k])]
 
     def changed(self) -> str:
-        """"key=value ..." of the unswept hyperparameters that differ from the algorithm's defaults
-        for the run's task and length (config.json's hparam_defaults; "" when it has none)."""
-        if not self.defaults:
-            return ""
-        return " ".join(f"{k}={float(v):g}" for k, v in sorted(self.hparams.items())
-                        if k not in self.sweep and k in self.defaults and float(v) != float(self.defaults[k]))
+        """"key=value ..." of :meth:`changed_keys`."""
+        return " ".join(f"{k}={_value_text(float(self.hparams[k]))}" for k in self.changed_keys())
 
     def config(self) -> dict:
         """The hyperparameters the run trained with: config.json's, with its sweep point's values.
@@ -147,8 +171,9 @@ class Run:
     def algorithm(self) -> str | None:
         """The registered algorithm this run is, or None (a sweep point that is none): the
         algorithm when every swept leaf holds its configured value (config.json hparams), or
-        the ``jsrl.variants`` alias one of them names while the others hold theirs."""
-        named = None
+        the ``jsrl.variants`` alias one of them names while the others hold theirs; a leaf set
+        to an alias value (``--set epsilon_nl_weight=1``) names it likewise."""
+        named = self._set_alias()[0]
         for key, value in self.sweep.items():
             configured = self.hparams.get(key)
             if configured is not None and float(configured) == value:
@@ -238,28 +263,29 @@ def load_all(run_dirs: list[str], algorithms_only: bool = False) -> list[Run]:
 
 
 def _value_text(v) -> str:
-    return v if isinstance(v, str) else f"{v:g}"
+    return v if isinstance(v, str) else f"{v:.10g}"
 
 
 def split_configs(runs: list[Run]) -> list[Run]:
-    """Runs that share a (task, method) name but trained with different hyperparameters (two
+    """Runs that share a task and method name but trained with different hyperparameters (two
     directories of ``sorl``, one with ``--set delta=300``) must not pool as seeds of one method:
-    each gets the leaves that differ within its name's group appended ("sorl delta=300" beside
-    "sorl delta=50"). A leaf missing from a run's config.json (a directory older than the leaf)
-    counts as agreeing: new leaves default to the behaviour that came before them. Leaves the
-    label already names (:meth:`Run.changed`) are not named twice."""
+    each run's name gets "key=value" of every leaf that differs among the runs of its task and
+    method ("sorl delta=300" beside "sorl delta=50"), and of every leaf it set away from its
+    defaults (:meth:`Run.changed_keys`), in key order. Two runs then share a name only if they
+    agree on every leaf that differs anywhere in their group. A leaf missing from a run's
+    config.json (a directory older than the leaf) counts as agreeing: new leaves default to the
+    behaviour that came before them."""
     groups: dict[tuple[str, str], list[int]] = {}
     for i, r in enumerate(runs):
-        groups.setdefault((r.env, r.label), []).append(i)
+        groups.setdefault((r.env, replace(r, label_extra="").label), []).append(i)
     out = list(runs)
     for members in groups.values():
         configs = [runs[i].config() for i in members]
         keys = sorted(set().union(*configs))
-        named = set().union(*({part.split("=", 1)[0] for part in runs[i].changed().split()} for i in members))
-        differing = [k for k in keys if k not in named and len({c[k] for c in configs if k in c}) > 1]
-        if differing:
-            for i, c in zip(members, configs):
-                out[i] = replace(runs[i], label_extra=" ".join(f"{k}={_value_text(c[k])}" for k in differing if k in c))
+        differing = {k for k in keys if len({c[k] for c in configs if k in c}) > 1}
+        for i, c in zip(members, configs):
+            named = sorted(differing | set(runs[i].changed_keys()))
+            out[i] = replace(runs[i], label_extra=" ".join(f"{k}={_value_text(c[k])}" for k in named if k in c))
     return out
 
 

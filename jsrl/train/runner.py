@@ -385,6 +385,9 @@ def _restore(ckpt_dir: str, run_dir: str, template, hp: dict, stream):
         with open(os.path.join(run_dir, "config.json")) as f:
             held = list(json.load(f)["hparams"])
     held, added = set(held), sorted(set(hp) - set(held))
+    if held - set(hp):
+        raise ConfigError(f"--resume {run_dir}: its checkpoint holds hyperparameters this version's algorithm does not "
+                          f"have ({', '.join(sorted(held - set(hp)))}); resume it with the jsrl that began it")
     if not added:
         return ckpt.restore(ckpt_dir, template)
     if hparam_migration.count(template, set(hp)) == 0:

@@ -183,8 +183,8 @@ class KortexArm:
       parameters, :mod:`jsrl.envs.kinova.gen3`) and its velocity J(q)·q̇, so the
       cup frame is the twin's whatever tool transform the arm has configured.
     * :meth:`stop`: ``BaseClient.Stop()``.
-    * :meth:`home`: cancels the watchdog (a stop landing during the move would abort it),
-      then ``BaseClient.ExecuteAction`` of a ``reach_joint_angles`` action to
+    * :meth:`home`: :meth:`stop` (which ends the watchdog: a Stop landing during the move
+      would abort it), then ``BaseClient.ExecuteAction`` of a ``reach_joint_angles`` action to
       :data:`~jsrl.envs.kinova.gen3.HOME_Q`, waiting on ``OnNotificationActionTopic`` for
       ``ACTION_END`` (returns) or ``ACTION_ABORT`` (raises), then ``Unsubscribe``.
     * :meth:`close`: ``Stop``, ``CloseSession`` and ``disconnect`` on both.
@@ -236,7 +236,8 @@ class KortexArm:
         self.base.SetServoingMode(mode)
 
     def _on_router_error(self, err) -> None:
-        self._fault = f"the Kortex router reported an error: {err}"
+        with self._lock:
+            self._fault = f"the Kortex router reported an error: {err}"
 
     def twist_horizon(self, duration: float) -> float:
         """A twist runs until the next command; the watchdog stops it ``watchdog_s`` after ``duration``."""
@@ -244,9 +245,20 @@ class KortexArm:
 
     def _watchdog(self) -> None:
         try:
-            self.stop()
+            self.base.Stop()
         except Exception as e:  # in the timer thread: keep it for the next command to raise
+            # No lock: a stop() in a signal handler may be joining this thread while the main
+            # thread holds it; one attribute store is atomic.
             self._fault = f"the watchdog's stop failed: {type(e).__name__}: {e}"
+
+    def _end_watchdog(self) -> None:
+        """Cancel the pending watchdog and wait for one already firing, so that its Stop cannot
+        land after what the caller sends next (a new twist, the move home)."""
+        timer, self._timer = self._timer, None
+        if timer is not None:
+            timer.cancel()
+            if timer is not threading.current_thread():
+                timer.join()
 
     def _joints(self):
         fb = self.cyclic.RefreshFeedback()
@@ -267,13 +279,15 @@ class KortexArm:
         cmd.duration = 0
         cmd.twist.linear_x, cmd.twist.linear_y, cmd.twist.linear_z = (float(x) for x in v_tool)
         cmd.twist.angular_x, cmd.twist.angular_y, cmd.twist.angular_z = (float(x) for x in np.rad2deg(w))
+        self._end_watchdog()
         with self._lock:
-            if self._fault is not None:
-                fault, self._fault = self._fault, None
-                self.stop()
+            fault, self._fault = self._fault, None
+        if fault is not None:
+            try:
+                self.base.Stop()
+            finally:
                 raise RuntimeError(f"not sending the twist: {fault}")
-            if self._timer is not None:
-                self._timer.cancel()
+        with self._lock:
             self.base.SendTwistCommand(cmd)
             self._timer = threading.Timer(self.twist_horizon(duration), self._watchdog)
             self._timer.daemon = True
@@ -287,9 +301,7 @@ class KortexArm:
         return ArmReading(pos, gen3.euler_zyx(rot, np), vel, q)
 
     def stop(self) -> None:
-        timer = self._timer
-        if timer is not None:
-            timer.cancel()
+        self._end_watchdog()
         self.base.Stop()
 
     def home(self) -> None:
@@ -306,10 +318,9 @@ class KortexArm:
                 events.append(notification.action_event)
                 done.set()
 
-        with self._lock:  # the last step's watchdog must not stop (abort) the move home
-            if self._timer is not None:
-                self._timer.cancel()
-                self._timer = None
+        # The last twist ends here, by a Stop of our own before the move rather than by its
+        # watchdog during it (which would abort the move home), even if the move is refused.
+        self.stop()
         handle = self.base.OnNotificationActionTopic(on_action, b.NotificationOptions())
         try:
             self.base.ExecuteAction(action)

@@ -28,9 +28,9 @@ Safety, on the host, before anything is sent (:func:`guard_twist`):
   dt + its watchdog's 0.3 s, since a Kortex twist runs until the next command),
   else dt.
 
-The cup velocity a step reports is the twin's Ẋ_cup: the measured displacement
-over the step divided by dt (the twin's Ẍ, and so its spill test, difference
-these), not the client's instantaneous reading (:class:`~jsrl.envs.kinova.client.
+The cup velocity a step reports is the twin's Ẋ_cup: the displacement from the
+pose the previous step (or the reset) reported, divided by dt (the twin's Ẍ, and
+so its spill test, difference these), not the client's instantaneous reading (:class:`~jsrl.envs.kinova.client.
 KortexArm`'s J·q̇), so that a policy trained on the twin sees the same quantity.
 
 And the arm is stopped (``client.stop()``) when a host callback raises, when
@@ -171,7 +171,8 @@ class RealArmTask:
         if episode_length is not None and episode_length < 1:
             raise ValueError(f"episode_length must be >= 1, got {episode_length}")
         self.episode_length = episode_length
-        """Steps after which the arm is stopped (the SafeEnv's time limit); None: only at a violation."""
+        """Steps after which the arm is stopped (the SafeEnv's time limit); None: only at a
+        violation. :func:`make_real_arm_env` sets it; a task built directly should be given it."""
         self._held = False  # stopped at the end of an episode: nothing is sent until the next reset
         self.log: list[dict] = []
         """Host-side record of every command: step index, the twist asked for and the one sent."""
@@ -204,26 +205,26 @@ class RealArmTask:
         horizon = getattr(self.client, "twist_horizon", None)
         return float(horizon(pc.DT)) if callable(horizon) else pc.DT
 
-    def _host_step(self, twist, step_index):
+    def _host_step(self, twist, step_index, previous_pos):
         asked = np.asarray(twist, np.float64)
+        sent = np.zeros(6)
         try:
             if self._held:  # the episode has ended: the arm stays stopped until reset
                 reading = self.client.read_pose()
                 self.log.append({"event": "held", "step": int(step_index), "asked": asked})
-                return _arrays(reading) + (np.zeros(6, _F32),)
-            before = self.client.read_pose()
-            sent = guard_twist(asked, before.cup_pos, self.limits, self._twist_horizon())
-            self.client.send_twist(sent, pc.DT)
-            reading = self.client.read_pose()
+            else:
+                sent = guard_twist(asked, self.client.read_pose().cup_pos, self.limits, self._twist_horizon())
+                self.client.send_twist(sent, pc.DT)
+                reading = self.client.read_pose()
+                self.log.append({"event": "step", "step": int(step_index), "asked": asked, "sent": sent})
         except BaseException:
             self._stop_quietly()
             raise
-        self.log.append({"event": "step", "step": int(step_index), "asked": asked, "sent": sent})
-        # Ẋ_cup as the twin defines it: the step's displacement over dt (the twin's Ẍ and its
-        # spill test difference these), not the client's instantaneous velocity (KortexArm: J·q̇).
-        displacement = (np.asarray(reading.cup_pos, np.float64) - np.asarray(before.cup_pos, np.float64)) / pc.DT
-        reading = dataclasses.replace(reading, cup_vel=displacement)
-        return _arrays(reading) + (sent.astype(_F32),)
+        # Ẋ_cup as the twin defines it: (X_t − X_{t−1}) / dt between this step's pose and the
+        # last one reported (the twin's Ẍ and its spill test difference these), not the client's
+        # instantaneous velocity (KortexArm: J·q̇); motion between two steps counts too.
+        velocity = (np.asarray(reading.cup_pos, np.float64) - np.asarray(previous_pos, np.float64)) / pc.DT
+        return _arrays(dataclasses.replace(reading, cup_vel=velocity)) + (sent.astype(_F32),)
 
     def _host_after_step(self, cost, steps_done):
         """Stop the arm, and hold it, when this step ended the episode: a violation, or the last step."""
@@ -264,7 +265,7 @@ class RealArmTask:
     def step(self, state: State, action: jax.Array) -> State:
         info = state.info
         twist = pc.clamp_twist(pc.command_twist(action, info["cup_rot"]), info["cup_pos"], pc.WORKSPACE, pc.DT)
-        pos, euler, vel, joints, sent = self._step_call(twist.astype(jnp.float32), info["arm_step"])
+        pos, euler, vel, joints, sent = self._step_call(twist.astype(jnp.float32), info["arm_step"], info["cup_pos"])
         rot = gen3.rotation_zyx(euler, jnp)
         goal = jnp.asarray(self.goal)
         clear = self.twin.clearances(self.twin.kinematics(joints, self._target_base()))
