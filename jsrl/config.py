@@ -265,11 +265,12 @@ def build_config(
         raise ConfigError(f"unknown environment {env!r}; choose from: {', '.join(env_names)}")
     if seeds < 1:
         raise ConfigError(f"--seeds must be a positive integer, got {seeds}")
+    defaults = default_hparams(algo, env)
     groups: dict[str, dict[str, Any]] = {
         "net": dataclasses.asdict(NetConfig()),
         "loop": dataclasses.asdict(LoopConfig()),
         "options": {**dataclasses.asdict(RunOptions()), "episode_length": _task_episode_length(env)},
-        "hparams": default_hparams(algo, env),
+        "hparams": dict(defaults),
     }
     groups["net"]["hidden"] = tuple(groups["net"]["hidden"])
     keys = settable_keys(algo)
@@ -308,7 +309,8 @@ def build_config(
     if loop.total_steps < loop.chunk_steps:
         loop = dataclasses.replace(loop, chunk_steps=max(loop.num_envs, loop.total_steps // loop.num_envs * loop.num_envs))
     hparams = _run_length_defaults(groups["hparams"], loop, {k.strip() for k, _ in assignments})
-    return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec, run_defaults(algo, env, loop))
+    return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec,
+                     _run_length_defaults(defaults, loop, set()))
 
 
 def run_defaults(algo: str, env: str, loop: LoopConfig) -> dict[str, float]:

@@ -379,7 +379,7 @@ def _restore(ckpt_dir: str, run_dir: str, template, hp: dict, stream):
     added at their defaults (``hp``: this run's values, one per run). Which leaves the
     checkpoint holds is its meta ``hparam_keys``; a checkpoint older than that record holds
     config.json's hparams (a resume never rewrites config.json)."""
-    _, meta = ckpt.read_meta(ckpt_dir)
+    step, meta = ckpt.read_meta(ckpt_dir)  # the arrays below come from this same step
     held = meta.get("hparam_keys")
     if held is None:
         with open(os.path.join(run_dir, "config.json")) as f:
@@ -389,11 +389,11 @@ def _restore(ckpt_dir: str, run_dir: str, template, hp: dict, stream):
         raise ConfigError(f"--resume {run_dir}: its checkpoint holds hyperparameters this version's algorithm does not "
                           f"have ({', '.join(sorted(held - set(hp)))}); resume it with the jsrl that began it")
     if not added:
-        return ckpt.restore(ckpt_dir, template)
+        return ckpt.restore(ckpt_dir, template, step)
     if hparam_migration.count(template, set(hp)) == 0:
         raise ConfigError(f"--resume {run_dir}: the checkpoint predates {', '.join(added)}, and this state "
                           "holds no hyperparameter dict to add them to; resume it with the jsrl that began it")
-    state, meta, step = ckpt.restore(ckpt_dir, hparam_migration.without(template, set(hp), held))
+    state, meta, step = ckpt.restore(ckpt_dir, hparam_migration.without(template, set(hp), held), step)
     state = hparam_migration.with_values(state, held, template, {k: np.asarray(hp[k]) for k in added})
     values = ", ".join(f"{k}={float(np.asarray(hp[k]).reshape(-1)[0]):g}" for k in added)
     print(f"the checkpoint predates {', '.join(added)}: resuming with the default{'s' if len(added) > 1 else ''} "
