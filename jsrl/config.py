@@ -31,6 +31,8 @@ from jsrl.agents.rcpo import make_rcpo, make_rcpo_meta_sac, make_rcpo_sac
 from jsrl.agents.sorl import make_sac_c, make_sorl
 from jsrl.agents.penalty import make_rspo
 from jsrl.agents.recovery import make_rrl_mf, make_sqrl
+from jsrl.agents.ppo_lag import make_ppo_lag
+from jsrl.agents.meta_ppo_lag import make_meta_ppo_lag
 from jsrl.agents.asorl import make_asorl, make_asorl_d0_det, make_asorl_d0_stoch, make_asorl_d_det
 from jsrl.train.loop import LoopConfig
 
@@ -59,6 +61,8 @@ ALGOS: dict[str, tuple[Callable, str]] = {
     "asorl_d_det": (make_asorl_d_det, "ASORL, meta-objective on D states with the deterministic action (§4.3.5)"),
     "asorl_d0_stoch": (make_asorl_d0_stoch, "ASORL, meta-objective on initial states D_0 with a sampled action (§4.3.5)"),
     "asorl_d0_det": (make_asorl_d0_det, "ASORL, meta-objective on initial states D_0 with the deterministic action (§4.3.5)"),
+    "ppo_lag": (make_ppo_lag, "PPO-Lag (on-policy): clipped surrogate on (A_r - nu A_c)/(1 + nu), dual step on the violation rate"),
+    "meta_ppo_lag": (make_meta_ppo_lag, "Meta PPO-Lag (on-policy): epsilon and alpha meta-learned through one inner PPO step"),
 }
 
 # Per-task hyperparameter defaults. Table 3.2 gives (epsilon, nu0) only for
@@ -77,6 +81,9 @@ TASK_HPARAMS: dict[str, dict[str, float]] = {
 # "recover iff max_i Q_ci(s, a) > ε_risk", not the bound E_D[Q_c] <= ε of Eq. 3.2.
 NOT_TABLE_3_2: dict[str, frozenset[str]] = {
     "rrl_mf": frozenset({"epsilon"}),
+    # PPO-Lag's ε is a violation-rate target and its ν weighs normalised advantages.
+    "ppo_lag": frozenset({"epsilon", "nu0"}),
+    "meta_ppo_lag": frozenset({"epsilon", "nu0"}),
 }
 
 # Per-(task, algorithm) overrides applied after TASK_HPARAMS: Table 3.2's RCPO column.

@@ -61,6 +61,12 @@ DOMAINS: dict[str, Domain] = {
     "cost_estimate_at_update": Domain(0, 1, False, False, "a switch", integer=True),
     "penalty_in_reward": Domain(0, 1, False, False, "the share w of RCPO's penalty moved into the reward"),
     "epsilon_rmsprop": Domain(0, 1, False, False, "a switch (1: ε takes §3.2.3's RMSProp step)", integer=True),
+    "gae_lambda": Domain(0, 1, False, False, "GAE's λ"),
+    "clip": Domain(0, INF, True, True, "PPO's clipping range ε_clip"),
+    "alpha": Domain(0, INF, False, True, "PPO-Lag's entropy weight α"),
+    "max_grad_norm": Domain(0, INF, True, True, "the gradient-norm clip"),
+    "reward_scale": Domain(0, INF, True, True, "the reward scale"),
+    "epsilon_restore": Domain(0, 1, False, False, "the restoring rate κ of Meta PPO-Lag's ε step"),
     "meta_variant": Domain(0, 3, False, False, "ASORL's meta-objective of §4.3.5 (0: Eq. 4.24; "
                            "1: D, mean action; 2: D_0, sampled; 3: D_0, mean)", integer=True),
 }

@@ -33,6 +33,7 @@ from jsrl.train import checkpoint as ckpt
 from jsrl.train import hosts, sharding
 from jsrl.train.logging import MetricsWriter, Progress, write_atomically
 from jsrl.train.loop import make_train
+from jsrl.train.onpolicy import make_onpolicy_train
 from jsrl.train.resume import load_run_config, restore, written_by_with_this_one  # noqa: F401 (API)
 
 EXIT_NONFINITE = 3
@@ -103,7 +104,13 @@ def build_trainer(cfg: RunConfig, connect: bool = True):
     """
     env = build_env(cfg.env, cfg.options.backend, cfg.options.episode_length, cfg.options, connect)
     agent = ALGOS[cfg.algo][0](cfg.net, Spec(env.observation_size, env.action_size))
-    trainer = make_train(env, agent, cfg.loop)
+    if getattr(agent, "kind", "") == "onpolicy":  # PPO-Lag's family: rollouts, not replay (jsrl.train.onpolicy)
+        try:
+            trainer = make_onpolicy_train(env, agent, cfg.loop, cfg.net.batch_size)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+    else:
+        trainer = make_train(env, agent, cfg.loop)
     runs = run_table(cfg)
     hp = batched_hparams(cfg, runs)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
