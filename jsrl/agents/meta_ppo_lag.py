@@ -67,11 +67,13 @@ def mean_ratio(nets, params, behaviour, batch):
                    - ppo_lag.gaussian_log_prob(batch["raw"], mean_b, log_std_b))
 
 
-def epsilon_objective(nets, epsilon, x: MetaInputs, log_alpha):
-    """J_ε = E_B'[ρ_θ'(ν'_copy Ã_c − Ã_r)] at θ'(ε): the post-update cost-vs-reward trade-off (Eq. 3.5)."""
+def epsilon_objective(nets, epsilon, x: MetaInputs, log_alpha, nu_copy=None):
+    """J_ε = E_B'[ρ_θ'(ν'_copy Ã_c − Ã_r)] at θ'(ε): the post-update cost-vs-reward trade-off (Eq. 3.5).
+    ν'_copy is ν' without its ε-derivative (as Meta SAC-Lag's), or the number ``nu_copy``."""
     actor, nu_new = inner_step(nets, x, epsilon, log_alpha)
     rho = ratio(nets, actor, x.meta)
-    return jnp.mean(rho * (jax.lax.stop_gradient(nu_new) * x.meta["adv_c"] - x.meta["adv_r"]))
+    nu_copy = jax.lax.stop_gradient(nu_new) if nu_copy is None else nu_copy
+    return jnp.mean(rho * (nu_copy * x.meta["adv_c"] - x.meta["adv_r"]))
 
 
 def alpha_objective(nets, log_alpha, x: MetaInputs, epsilon):
