@@ -28,8 +28,9 @@ def _primitives(jaxpr, out):
 
 @pytest.mark.parametrize("algo", sorted(ALGOS))
 def test_iteration_has_no_data_dependent_while(algo):
-    cfg = build_config(algo, "point_hazard", 2, ["chunk_steps=1", "buffer_size=64", "hidden=8",
-                                                 "batch_size=4", "episode_length=20"], total_steps=1)
+    # chunk_steps=4: one on-policy rollout must hold a minibatch of batch_size samples
+    cfg = build_config(algo, "point_hazard", 2, ["chunk_steps=4", "buffer_size=64", "hidden=8",
+                                                 "batch_size=4", "episode_length=20"], total_steps=4)
     trainer, _, hp, keys = build_trainer(cfg)
     state = jax.eval_shape(jax.vmap(trainer.init), keys, hp)
     prims = _primitives(jax.make_jaxpr(trainer.chunk_many)(state, 0).jaxpr, set())
