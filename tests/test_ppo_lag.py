@@ -158,3 +158,30 @@ def test_cli_config_builds_the_onpolicy_trainer():
     bad = build_config("ppo_lag", "point_hazard", 1, ["batch_size=100", "chunk_steps=256"], num_envs=8)
     with pytest.raises(ConfigError, match="batch_size"):
         build_trainer(bad)
+
+
+@pytest.mark.slow
+def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
+    """The runner drives ppo_lag unchanged: a run resumed from its middle checkpoint writes the
+    rows of the uninterrupted run (all but the wall-clock column)."""
+    import csv
+    import io
+    import shutil
+
+    from jsrl.config import build_config
+    from jsrl.train import runner
+
+    cfg = build_config("ppo_lag", "point_hazard", 2, ["chunk_steps=512", "hidden=8", "batch_size=128",
+                                                       "updates_per_iter=2", "episode_length=50", "eval_every=1024",
+                                                       "checkpoint_every=1024", "eval_episodes=2"],
+                       total_steps=2048, num_envs=16)
+    out = str(tmp_path / "run")
+    quiet = io.StringIO()
+    assert runner.run(cfg, out, stream=quiet, result=quiet) == 0
+    rows = lambda: [{k: v for k, v in r.items() if k != "chunk_steps_per_s"}  # noqa: E731
+                    for r in csv.DictReader(open(f"{out}/metrics.csv"))]
+    full = rows()
+    shutil.rmtree(f"{out}/checkpoints/2048")
+    (tmp_path / "run" / "summary.json").unlink()
+    assert runner.run(cfg, out, resume=True, stream=quiet, result=quiet) == 0
+    assert rows() == full and len(full) == 2 * 4
