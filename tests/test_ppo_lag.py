@@ -185,3 +185,17 @@ def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
     (tmp_path / "run" / "summary.json").unlink()
     assert runner.run(cfg, out, resume=True, stream=quiet, result=quiet) == 0
     assert rows() == full and len(full) == 2 * 4
+
+
+def test_meta_minibatches_when_one_minibatch_is_the_whole_rollout():
+    """B' wraps round the permutation: with one minibatch per rollout it is B, not empty (an empty
+    B' would make J_ε the mean of nothing, NaN); the initial states are the flagged ones."""
+    n = 8
+    data = {"obs": jnp.arange(n, dtype=jnp.float32)[:, None], "raw": jnp.zeros((n, 2)), "logp": jnp.zeros(n),
+            "adv_r": jnp.arange(n, dtype=jnp.float32), "adv_c": jnp.ones(n),
+            "first": jnp.array([1.0, 0, 0, 1, 0, 0, 0, 0])}
+    state = ppo_lag.PPOState(None, None, None, None, jnp.asarray(1.0), {})
+    x = meta.meta_inputs(state, data, jax.random.PRNGKey(0), n, jnp.asarray(0.2), jnp.asarray(True))
+    assert sorted(np.asarray(x.meta["obs"][:, 0]).tolist()) == list(range(n))
+    np.testing.assert_allclose(np.mean(x.meta["adv_r"]), 0.0, atol=1e-6)  # normalised over the rollout
+    assert sorted(np.asarray(x.init["obs"][:, 0])[np.asarray(x.init["weight"]) > 0].tolist()) == [0.0, 3.0]

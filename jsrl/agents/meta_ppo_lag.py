@@ -106,8 +106,9 @@ def meta_inputs(state, data, key, batch_size: int, rate, seen) -> MetaInputs:
     norm = lambda b: {**b, "adv_r": (b["adv_r"] - mean_r) / std_r, "adv_c": b["adv_c"] - mean_c}  # noqa: E731
     weight, idx0 = jax.lax.top_k(data["first"], min(batch_size, n))
     init = {**norm(pick(idx0)), "weight": weight}
-    return MetaInputs(state.actor, state.nu, rate, seen, pick(perm[:batch_size]), norm(pick(perm[batch_size:2 * batch_size])),
-                      init, state.hp)
+    # B' follows B in the permutation, wrapping round: it is B itself when one minibatch is the whole rollout
+    second = jnp.roll(perm, -batch_size)[:batch_size]
+    return MetaInputs(state.actor, state.nu, rate, seen, pick(perm[:batch_size]), norm(pick(second)), init, state.hp)
 
 
 def make_meta_ppo_lag(cfg, spec: Spec) -> ppo_lag.OnPolicyAgent:
