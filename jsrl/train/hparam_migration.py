@@ -22,7 +22,7 @@ ADDED_LEAVES = {
     # leaf: {algorithm or "*" for the others: the value that reproduces what it did before the
     # leaf existed}. Listed explicitly rather than read from today's defaults, so a default
     # changed later does not change what an old run resumes with.
-    "epsilon_min": {"*": float("-inf")},  # cce7713, 2026-12-16: ε had no floor
+    "epsilon_min": {"*": float("-inf"), "meta_ppo_lag": 0.0},  # cce7713, 2026-12-16: ε had no floor (meta_ppo_lag: always had it)
     "epsilon_nl_weight": {"*": 0.0, "meta_sac_lag_nl": 1.0},  # 5534570, 2026-12-16: Eq. 3.9 for _nl only
     "cost_estimate_at_update": {"*": 0.0},  # 7795d5b, 2026-12-17: r̂ from the ĉ_t stored at collection
     "meta_variant": {"*": 0.0, "asorl_d_det": 1.0, "asorl_d0_stoch": 2.0, "asorl_d0_det": 3.0},  # 49c9838, 12-17
