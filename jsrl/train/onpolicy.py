@@ -68,6 +68,8 @@ def make_onpolicy_train(env: SafeEnv, agent, cfg: LoopConfig, batch_size: int) -
     """The Trainer of an on-policy ``agent`` (:class:`jsrl.agents.ppo_lag.OnPolicyAgent`);
     ``batch_size`` is its minibatch size (NetConfig.batch_size)."""
     validate(cfg, batch_size)
+    if getattr(getattr(env, "task", None), "physical", False):  # a reset there is a move home, and one is computed every step
+        raise ValueError(f"{env.name} drives hardware; on-policy training computes a reset at every step: not on the arm")
     n, horizon, epochs = cfg.num_envs, cfg.chunk_iters, cfg.updates_per_iter
     spec = Spec(env.observation_size, env.action_size)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
