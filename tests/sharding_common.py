@@ -21,6 +21,15 @@ def values(run_dir):
     return np.array([[r.get(k) if r.get(k) is not None else np.nan for k in KEYS] for r in rows(run_dir)], float)
 
 
+def same_rows(a_dir, b_dir, runs, steps=None):
+    """The two run directories' metrics rows of ``runs`` (at ``steps`` env steps, or all) equal, bit
+    for bit, in every column but the wall-clock one (JSON holds a float32 exactly)."""
+    pick = lambda d: [{k: v for k, v in r.items() if k != "chunk_steps_per_s"} for r in rows(d)
+                      if r["run"] in runs and (steps is None or r["env_steps"] in steps)]
+    a, b = pick(a_dir), pick(b_dir)
+    return len(a) == len(b) > 0 and a == b
+
+
 def max_diff(a, b):
     """Largest relative difference; NaN (no episode ended / no update) must match NaN."""
     assert a.shape == b.shape, (a.shape, b.shape)

@@ -8,12 +8,16 @@ import sys
 import jax
 
 from jsrl.run import main
-from sharding_common import ARGS, max_diff, rows, values
+from sharding_common import ARGS, max_diff, rows, same_rows, values
 
 out = sys.argv[1]
-one, four, resumed = (os.path.join(out, n) for n in ("one", "four", "resumed"))
+one, four, two_seeds, resumed = (os.path.join(out, n) for n in ("one", "four", "two_seeds", "resumed"))
 assert main(ARGS + ["--devices", "1", "--out", one]) == 0
 assert main(ARGS + ["--out", four]) == 0  # default: all 4 visible devices
+# One run per device again, on 2 devices and without seed 2 beside seeds 0 and 1: their numbers
+# must not change in any bit.
+seeds = ARGS.index("--seeds") + 1
+assert main(ARGS[:seeds] + ["2"] + ARGS[seeds + 1:] + ["--devices", "2", "--out", two_seeds]) == 0
 
 # Resume on 2 devices from the 4-device run's checkpoint at 400 steps.
 shutil.copytree(four, resumed)
@@ -42,6 +46,9 @@ report = {
     "logged_runs": sorted({r["run"] for r in rows(four)}),
     "summary_runs": len(json.load(open(os.path.join(four, "summary.json")))["runs"]),
     "one_vs_four_max_abs_diff": max_diff(values(one), values(four)),
+    "one_vs_four_bit_identical": same_rows(one, four, {0, 1, 2}),
+    "warmup_one_vs_four_bit_identical": same_rows(one, four, {0, 1, 2}, steps={200}),
+    "one_per_device_on_2_bit_identical": same_rows(four, two_seeds, {0, 1}),
     "resumed_on_2_max_abs_diff": max_diff(values(one), values(resumed)),
 }
 print(json.dumps(report))

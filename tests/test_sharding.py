@@ -1,5 +1,4 @@
-"""Runs spread over devices: same per-seed results on 1 or 4 devices (to float32
-round-off), padding never
+"""Runs spread over devices: what is equal across layouts (docs/devices.md), padding never
 reported, and a checkpoint written on 4 devices resumes on 2.
 
 CPU devices are forced with XLA_FLAGS, which must be set before JAX starts, so
@@ -23,10 +22,17 @@ def test_sharded_runs_match_single_device_and_resume_across_device_counts(tmp_pa
     assert report["state_leaves_split_4_ways"] == report["state_leaves"] > 50, report
     assert report["logged_runs"] == [0, 1, 2]  # 3 seeds padded to 4: padding never logged
     assert report["summary_runs"] == 3
-    # Same per-seed results up to float32 round-off: a device holding 1 run instead of
-    # 3 runs differently shaped (vmapped) kernels, so bits can differ in the last place.
+    # One row per device, on 4 devices (3 seeds padded to 4) or 2 (2 seeds): seeds 0 and 1 do not
+    # change in any bit. What counts is the rows per device, not the device count or the other runs.
+    assert report["one_per_device_on_2_bit_identical"], report
+    # Another layout (1 device holding 3 runs against 4 holding 1 each): the warm-up chunk, with no
+    # update and this task's elementwise physics, is bit-identical; the updates' kernels, compiled for
+    # another shape, round otherwise, so the runs then agree to float32 round-off only, a gap training
+    # amplifies. If XLA's CPU kernels ever become layout-independent, this fails: update the docs.
+    assert report["warmup_one_vs_four_bit_identical"], report
+    assert not report["one_vs_four_bit_identical"], "layouts now agree bit for bit: docs/devices.md says otherwise"
     assert report["one_vs_four_max_abs_diff"] < 1e-4, report
-    assert report["resumed_on_2_max_abs_diff"] < 1e-4, report
+    assert report["resumed_on_2_max_abs_diff"] < 1e-4, report  # 2 rows per device: another layout too
 
 
 def _free_port() -> int:
