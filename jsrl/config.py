@@ -24,14 +24,15 @@ from typing import Any, Callable
 
 from jsrl import hparam_domains, run_length, sweeps
 from jsrl.agents.sac import NetConfig, make_sac
-from jsrl.agents.sac_lag import make_sac_lag
+from jsrl.agents.sac_lag import make_sac_lag, make_sac_lag_practical
 from jsrl.agents.meta_sac_lag import (make_meta_sac_lag, make_meta_sac_lag_keep, make_meta_sac_lag_nl,
-                                      make_meta_sac_lag_sgd)
+                                      make_meta_sac_lag_practical, make_meta_sac_lag_sgd)
 from jsrl.agents.rcpo import make_rcpo, make_rcpo_meta_sac, make_rcpo_sac
-from jsrl.agents.sorl import make_sac_c, make_sorl
+from jsrl.agents.sorl import make_sac_c, make_sorl, make_sorl_practical
 from jsrl.agents.penalty import make_rspo
 from jsrl.agents.recovery import make_rrl_mf, make_sqrl
-from jsrl.agents.asorl import make_asorl, make_asorl_d0_det, make_asorl_d0_stoch, make_asorl_d_det
+from jsrl.agents.asorl import (make_asorl, make_asorl_d0_det, make_asorl_d0_stoch, make_asorl_d_det,
+                               make_asorl_practical)
 from jsrl.train.loop import LoopConfig
 
 
@@ -47,6 +48,8 @@ ALGOS: dict[str, tuple[Callable, str]] = {
     "meta_sac_lag_sgd": (make_meta_sac_lag_sgd, "Meta SAC-Lag with plain SGD inner steps (closed-form setting of thesis §3.3.3)"),
     "meta_sac_lag_keep": (make_meta_sac_lag_keep, "Meta SAC-Lag whose D also keeps violating transitions, so the reward critic sees violations end episodes (§3.2.3's prose; Algorithm 1 keeps them out of D)"),
     "meta_sac_lag_nl": (make_meta_sac_lag_nl, "Meta SAC-Lag with the nonlinear epsilon objective J_nl (Eq. 3.9)"),
+    "meta_sac_lag_practical": (make_meta_sac_lag_practical, "Meta SAC-Lag, §3.2.3's reading (docs/algorithms/meta_sac_lag.md): violations kept in D, RMSProp on nu and epsilon, Meta-SAC's Adam on log alpha, epsilon >= 0"),
+    "sac_lag_practical": (make_sac_lag_practical, "SACv2-Lag with epsilon on the E_D[Q_c] scale: from a target violation rate of 0.1 (docs/algorithms/lagrangian.md)"),
     "rcpo_sac": (make_rcpo_sac, "RCPO-SACv2: actor on Q_r - nu Q_c (Eq. 2.40), SACv2 temperature, dual step on nu"),
     "rcpo_meta_sac": (make_rcpo_meta_sac, "RCPO-MetaSAC: RCPO-SACv2 with alpha meta-learned on Q_r - nu Q_c"),
     "rcpo": (make_rcpo, "RCPO (Fig. 4.3 baseline): reward critic on r - nu c(s') (thesis 2.3.2), dual step on nu"),
@@ -55,10 +58,12 @@ ALGOS: dict[str, tuple[Callable, str]] = {
     "sqrl": (make_sqrl, "SQRL: sac_lag training; executes the first of 16 policy samples with max Q_c <= epsilon (else the least risky)"),
     "rrl_mf": (make_rrl_mf, "Recovery RL (model-free): a recovery policy minimising Q_c acts where the task policy's action has Q_c > epsilon"),
     "sorl": (make_sorl, "SORL (Algorithm 2): shaped reward Eq. 4.6-4.7, lambda set from the target delta (Eq. 4.9)"),
+    "sorl_practical": (make_sorl_practical, "SORL with the symmetric negative branch r - lambda c|r| and a one-shot -C (docs/algorithms/sorl.md)"),
     "asorl": (make_asorl, "ASORL (Algorithm 3): lambda meta-learned on E_D[Q_r(s, a~pi')] (Eq. 4.24), kept only if Delta(lambda') > 0"),
     "asorl_d_det": (make_asorl_d_det, "ASORL, meta-objective on D states with the deterministic action (§4.3.5)"),
     "asorl_d0_stoch": (make_asorl_d0_stoch, "ASORL, meta-objective on initial states D_0 with a sampled action (§4.3.5)"),
     "asorl_d0_det": (make_asorl_d0_det, "ASORL, meta-objective on initial states D_0 with the deterministic action (§4.3.5)"),
+    "asorl_practical": (make_asorl_practical, "ASORL with the symmetric negative branch and a one-shot -C (docs/algorithms/sorl.md)"),
 }
 
 # Per-task hyperparameter defaults. Table 3.2 gives (epsilon, nu0) only for
@@ -323,9 +328,17 @@ def build_config(
         loop = dataclasses.replace(loop, chunk_steps=max(loop.num_envs, loop.total_steps // loop.num_envs * loop.num_envs))
     if options.arm and "buffer_size" not in given:  # D need not outgrow the run, and is written at every checkpoint
         loop = dataclasses.replace(loop, buffer_size=max(1, min(loop.buffer_size, loop.run_steps)))
-    hparams = _run_length_defaults(groups["hparams"], loop, given)
+    hparams = _episode_length_default(_run_length_defaults(groups["hparams"], loop, given), options, given)
     return RunConfig(algo, env, seeds, net, loop, options, hparams, sweep_spec,
-                     _run_length_defaults(defaults, loop, set()))
+                     _episode_length_default(_run_length_defaults(defaults, loop, set()), options, set()))
+
+
+def _episode_length_default(hparams: dict, options: RunOptions, given: set[str]) -> dict:
+    """L̄ of a target violation rate's ε (jsrl.agents.lagrangian_steps) is the run's time limit
+    unless set: the episodes of a policy that meets a small target mostly run to it."""
+    if "violation_episode_length" in hparams and "violation_episode_length" not in given:
+        return {**hparams, "violation_episode_length": float(options.episode_length)}
+    return hparams
 
 
 ARMS = ("simulated", "kortex")

@@ -61,6 +61,13 @@ DOMAINS: dict[str, Domain] = {
     "cost_estimate_at_update": Domain(0, 1, False, False, "a switch", integer=True),
     "penalty_in_reward": Domain(0, 1, False, False, "the share w of RCPO's penalty moved into the reward"),
     "epsilon_rmsprop": Domain(0, 1, False, False, "a switch (1: ε takes §3.2.3's RMSProp step)", integer=True),
+    "keep_violations_in_d": Domain(0, 1, False, False, "a switch (1: violating transitions enter D too)", integer=True),
+    "nu_rmsprop": Domain(0, 1, False, False, "a switch (1: ν takes §3.2.3's RMSProp step)", integer=True),
+    "alpha_log_adam": Domain(0, 1, False, False, "a switch (1: Adam on log α, clipped, log α ≤ 0)", integer=True),
+    "alpha_grad_clip": Domain(0, INF, False, True, "the clip of ∂J_α/∂log α"),
+    "symmetric_shaping": Domain(0, 1, False, False, "a switch (1: r̂ = r − λĉ|r| on safe steps)", integer=True),
+    "target_violation_rate": Domain(-1, 1, False, False, "a share of episodes in [0, 1], or below 0: ε as given"),
+    "violation_episode_length": Domain(1, INF, False, True, "the mean episode length L̄ in steps"),
     "meta_variant": Domain(0, 3, False, False, "ASORL's meta-objective of §4.3.5 (0: Eq. 4.24; "
                            "1: D, mean action; 2: D_0, sampled; 3: D_0, mean)", integer=True),
 }

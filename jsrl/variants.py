@@ -11,7 +11,10 @@ from __future__ import annotations
 # base algorithm -> swept hyperparameter -> value -> registered algorithm it equals
 SWEEP_ALIASES: dict[str, dict[str, dict[float, str]]] = {
     # Meta SAC-Lag's ε objective weight (jsrl/agents/meta_sac_lag.py): 0 is Eq. 3.5, 1 is Eq. 3.9.
-    "meta_sac_lag": {"epsilon_nl_weight": {0.0: "meta_sac_lag", 1.0: "meta_sac_lag_nl"}},
+    # Its routing leaf: 0 is Algorithm 1 (D keeps no violation), 1 is meta_sac_lag_keep.
+    "meta_sac_lag": {"epsilon_nl_weight": {0.0: "meta_sac_lag", 1.0: "meta_sac_lag_nl"},
+                     "keep_violations_in_d": {0.0: "meta_sac_lag", 1.0: "meta_sac_lag_keep"}},
+    "meta_sac_lag_keep": {"keep_violations_in_d": {0.0: "meta_sac_lag", 1.0: "meta_sac_lag_keep"}},
     # Where RCPO's penalty is (jsrl/agents/rcpo.py): 0 is RCPO-SACv2 (Eq. 2.40), 1 is RCPO's r̂.
     **{name: {"penalty_in_reward": {0.0: "rcpo_sac", 1.0: "rcpo"}} for name in ("rcpo_sac", "rcpo")},
     # ASORL's meta-objective of §4.3.5 (jsrl/agents/asorl.py): each registered variant is ASORL

@@ -460,12 +460,12 @@ def test_violations_go_to_safety_buffer_only(run):
 
 
 def test_registry_names_the_variants():
-    for algo in ("meta_sac_lag", "meta_sac_lag_sgd", "meta_sac_lag_nl", "rcpo_sac", "rcpo_meta_sac"):
+    for algo in ("meta_sac_lag", "meta_sac_lag_sgd", "meta_sac_lag_nl", "meta_sac_lag_practical", "rcpo_sac",
+                 "rcpo_meta_sac"):
         agent = ALGOS[algo][0](NetConfig(hidden=(4,)), Spec(OBS, ACT))
         assert agent.name == algo and all(isinstance(v, float) for v in agent.hparams.values())
-    assert ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).routing.main_keeps_violations is False
     keep = ALGOS["meta_sac_lag_keep"][0](NetConfig(), Spec(1, 1))
-    assert keep.routing.main_keeps_violations is True and keep.hparams == ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).hparams
+    assert keep.hparams == {**ALGOS["meta_sac_lag"][0](NetConfig(), Spec(1, 1)).hparams, "keep_violations_in_d": 1.0}
 
 
 def test_sweep_aliases_are_the_registered_algorithms():
@@ -510,6 +510,7 @@ def test_agent_update_runs(algo):
     agent, state, buffers = _rcpo_setup(algo, jnp.arange(8) % 4 == 0, batch_size=4, capacity=16)
     new, metrics = jax.jit(agent.update)(state, buffers, jax.random.PRNGKey(2))
     assert all(np.isfinite(float(v)) for v in metrics.values()), metrics
+    assert "qc_policy" in metrics and "terminal_fraction" in metrics  # E_D[Q_c] beside ε, share of B terminal
     scalars = agent.scalars(new)
     assert {"alpha", "nu", "epsilon"} <= set(scalars)
     assert 0.0 < float(scalars["alpha"]) <= 1.0
@@ -579,3 +580,115 @@ def test_rcpo_meta_sac_draws_no_epsilon_batch_and_its_update_is_unchanged_by_tha
     old, old_metrics = run()
     for a, b in zip(jax.tree_util.tree_leaves((new, metrics)), jax.tree_util.tree_leaves((old, old_metrics))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+# --- the leaves of issue 27's findings and the ν* diagnostic -----------------
+
+
+def test_logged_nu_star_is_the_closed_form_and_the_root_of_the_epsilon_gradient(problems):
+    """ν* = g_cᵀg_r′ / g_cᵀg_c′ as meta_step logs it, against the gradients taken here; with an SGD
+    inner step ∇_ε J_ε = β_νβ_φ g_cᵀg_c′ (ν′ − ν*) exactly (review §5.1), so ε falls iff ν′ < ν*."""
+    nets, inp = problems["sgd"]
+
+    @jax.jit
+    def numbers(inp):
+        m = msl.meta_step(jnp.asarray(EPS), jnp.asarray(ALPHA), inp, nets, EPS_LR, "sgd", "linear")
+        g_c = jax.grad(lambda p: msl.policy_cost(nets, p, inp.critics, inp.obs, inp.key))(inp.actor)
+
+        def mean_q(p, which):
+            a, _ = sac.policy_sample(nets, p, inp.meta_obs, inp.meta_key)
+            return jnp.mean(msl.q_values(nets, inp.critics, inp.meta_obs, a)[which])
+
+        g_r1, g_c1 = (jax.grad(mean_q)(m.actor, i) for i in (0, 1))
+        return m, _vdot(g_c, g_r1) / _vdot(g_c, g_c1), _vdot(g_c, g_c1)
+
+    with jax.enable_x64(True):
+        m, closed, gc_gc1 = jax.device_get(numbers(inp))
+    assert float(m.nu) > 0.0  # the projection is inactive, so ε reaches φ'
+    assert _rel(float(m.nu_star), float(closed)) < 1e-10
+    beta = float(inp.hp["nu_lr"]) * float(inp.hp["actor_lr"])
+    assert _rel(float(m.epsilon_grad), beta * float(gc_gc1) * (float(m.nu) - float(m.nu_star))) < 1e-8
+
+
+@pytest.fixture(scope="module")
+def leaf_updates():
+    """One float64 update, compiled once, of the Meta SAC-Lag state with leaves set as data."""
+    with jax.enable_x64(True):
+        nets, buffers, state, key = _update_problem("rmsprop")
+        update = jax.jit(lambda s: msl.update(s, buffers, key, nets, BATCH, "rmsprop"))
+
+        def run(**leaves):
+            s = state.replace(hp={**state.hp, **{k: jnp.float64(v) for k, v in leaves.items()}})
+            return jax.device_get(update(s))
+
+        yield state, run
+
+
+def test_nu_rmsprop_leaf_steps_nu_by_the_mean_square_of_its_gradient(leaf_updates):
+    """``nu_rmsprop`` = 1: ν' = max(0, ν + β g/(√(v'+1e-12) + 1e-8)), v' = 0.99 v + 0.01 g², g = E_B[Q_c] − ε,
+    where 0 is Eq. 3.11's ν + β_ν g; v is kept under both; the critics (stepped before) do not change."""
+    state, run = leaf_updates
+    (plain, mp), (rms, mr) = run(), run(nu_rmsprop=1.0)
+    g = float(mp["qc_policy"]) - float(state.epsilon)
+    assert float(mr["qc_policy"]) == float(mp["qc_policy"]) and g != 0.0
+    nu0, hp = float(state.nu), state.hp
+    assert float(plain.nu) == pytest.approx(max(0.0, nu0 + float(hp["nu_lr"]) * g), rel=1e-12)
+    ms = 0.01 * g * g
+    for s in (plain, rms):
+        assert float(s.extra["nu_ms"]) == pytest.approx(ms, rel=1e-12)
+    assert float(rms.nu) == pytest.approx(max(0.0, nu0 + float(hp["nu_rms_lr"]) * g / (np.sqrt(ms + 1e-12) + 1e-8)),
+                                          rel=1e-12)
+    assert _same(plain.critic, rms.critic) and not _same(plain.actor, rms.actor)
+
+
+def test_alpha_log_adam_leaf_takes_meta_sacs_step_on_log_alpha(leaf_updates):
+    """``alpha_log_adam`` = 1: log α' = min(Adam ascent on clip(α ∂J_α/∂α), 0) with α's Adam state
+    advanced; 0 is the plain clip(α + β_α ∂J_α/∂α) with that state untouched. ∂J_α/∂α is the same."""
+    state, run = leaf_updates
+    (plain, mp), (adam, ma) = run(), run(alpha_log_adam=1.0)
+    g, hp = float(mp["alpha_grad"]), state.hp
+    assert float(ma["alpha_grad"]) == g != 0.0
+    alpha = float(jnp.exp(state.log_alpha))
+    assert float(plain.log_alpha) == pytest.approx(np.log(np.clip(alpha + float(hp["alpha_lr"]) * g,
+                                                                  float(hp["alpha_min"]), 1.0)), rel=1e-12)
+    assert int(plain.alpha_opt.count) == 0 and int(adam.alpha_opt.count) == 1
+    clipped = np.clip(alpha * g, -float(hp["alpha_grad_clip"]), float(hp["alpha_grad_clip"]))
+    expect, _ = optim.adam_step(state.log_alpha, -clipped, state.alpha_opt, hp["alpha_log_lr"])
+    assert float(adam.log_alpha) == pytest.approx(min(float(expect), 0.0), rel=1e-12)
+
+
+def test_log_alpha_step_clips_the_meta_gradient_and_keeps_alpha_at_most_one():
+    from jsrl.agents import lagrangian_steps as ls
+
+    hp = {"alpha_grad_clip": 0.05, "alpha_log_lr": 3e-4}
+    log_alpha = jnp.log(0.5)
+    opt = optim.adam_step(log_alpha, jnp.asarray(0.01), optim.adam_init(log_alpha), 3e-4)[1]  # warm moments
+    big, bigger, small = (ls.log_alpha_adam_step(log_alpha, opt, g, hp)[0] for g in (1.0, 100.0, 0.02))
+    assert float(big) == float(bigger) != float(small)  # |α g| ≥ clip: the step no longer grows with g
+    top = ls.log_alpha_adam_step(jnp.asarray(0.0), optim.adam_init(log_alpha), 10.0, hp)[0]
+    assert float(top) == 0.0  # ascent past α = 1 is clamped (log α ≤ 0)
+
+
+def test_keep_violations_leaf_routes_violations_into_d():
+    """D's mask reads the agent's leaf: 1 keeps every transition, 0 only the safe ones (Algorithm 1)."""
+    agent = ALGOS["meta_sac_lag"][0](NetConfig(hidden=(4,)), Spec(OBS, ACT))
+    keep = ALGOS["meta_sac_lag_keep"][0](NetConfig(hidden=(4,)), Spec(OBS, ACT))
+    assert agent.hparams["keep_violations_in_d"] == 0.0 and keep.hparams["keep_violations_in_d"] == 1.0
+    assert keep.routing == agent.routing  # one program: the routing is the leaf's
+    cost = jnp.asarray([0.0, 1.0, 0.0, 1.0])
+    for leaf, expect in ((0.0, [1, 0, 1, 0]), (1.0, [1, 1, 1, 1])):
+        hp = {k: jnp.asarray(v, jnp.float32) for k, v in {**agent.hparams, "keep_violations_in_d": leaf}.items()}
+        state = agent.init(jax.random.PRNGKey(0), Spec(OBS, ACT), hp)
+        np.testing.assert_array_equal(np.asarray(agent.routing.keep_main(state, cost)), expect)
+
+
+def test_target_violation_rate_sets_epsilon0_on_the_d_scale():
+    """ε₀ = p (v + (1 − v) γ_c) / ((1 − γ_c) L̄) with v the routing leaf; a rate below 0 leaves ε₀."""
+    agent = ALGOS["meta_sac_lag"][0](NetConfig(hidden=(4,)), Spec(OBS, ACT))
+    for keep in (0.0, 1.0):
+        leaves = {"target_violation_rate": 0.2, "violation_episode_length": 50.0, "keep_violations_in_d": keep}
+        hp = {k: jnp.asarray(v, jnp.float32) for k, v in {**agent.hparams, **leaves}.items()}
+        eps = float(agent.init(jax.random.PRNGKey(0), Spec(OBS, ACT), hp).epsilon)
+        assert eps == pytest.approx(0.2 * (keep + (1 - keep) * 0.6) / (0.4 * 50), rel=1e-6)
+    hp = {k: jnp.asarray(v, jnp.float32) for k, v in agent.hparams.items()}
+    assert float(agent.init(jax.random.PRNGKey(0), Spec(OBS, ACT), hp).epsilon) == agent.hparams["epsilon0"]

@@ -111,6 +111,7 @@ ASORL_HPARAMS = {
     "certified": 1.0,  # 1: Δ = certified_delta (a guarantee for every λ); 0: Eq. 4.15 as written
     "lam_min": 1e-3,  # λ after a projection that finds no feasible root (module doc)
     "meta_variant": 0.0,  # §4.3.5: 0 D states, sampled a (Eq. 4.24); 1 D, mean a; 2 D_0, sampled; 3 D_0, mean
+    "symmetric_shaping": 0.0,  # 1: Q̂'s r̂ = r − λĉ|r| on safe steps (not the thesis); 0: Eq. 4.21
 }
 
 # variant name -> its meta_variant value (module doc): bit 1 = D_0 states, bit 0 = the mean action
@@ -134,7 +135,7 @@ def init_aug(nets: sac.Nets, key, spec: Spec):
 
 def aug_critic_loss(nets, aug, aug_target, batch, next_a, next_logp, lam, qc, C, alpha, hp):
     """Squared error of both Q̂ heads against Eq. 4.21's soft target; aux = r̂."""
-    r_hat = st.shaped_reward(batch["reward"], qc, batch["cost"], lam, C)
+    r_hat = st.shaped_reward(batch["reward"], qc, batch["cost"], lam, C, hp.get("symmetric_shaping", 0.0))
     q_next = jnp.min(aug_q(nets, aug_target, batch["next_obs"], next_a, lam), 0)
     target = (r_hat + sorl.penalty_tail(batch, C, hp)
               + hp["gamma"] * (1.0 - batch["terminated"]) * (q_next - alpha * next_logp))
@@ -215,7 +216,8 @@ def feasible_lambda(params, hp):
 
 
 def make_asorl(cfg: sac.NetConfig, spec: Spec, variant: str = "d_stoch", inner: str = "rmsprop",
-               learn_embedding: bool = True, activation: str = "gelu", name: str = "asorl") -> Agent:
+               learn_embedding: bool = True, activation: str = "gelu", name: str = "asorl",
+               leaves: dict | None = None) -> Agent:
     """ASORL (Algorithm 3); ``inner`` and ``learn_embedding`` are static, ``variant`` (§4.3.5)
     only sets the default of the ``meta_variant`` leaf.
 
@@ -291,7 +293,8 @@ def make_asorl(cfg: sac.NetConfig, spec: Spec, variant: str = "d_stoch", inner: 
         metrics.update(m_alpha, aug_critic_loss=aug_loss, actor_loss=aux["actor_loss"],
                        entropy=-jnp.mean(aux["logp"]), shaped_reward=jnp.mean(r_hat), cost_estimate=jnp.mean(qc),
                        j_lambda=j_lam, lam_grad=g, lam_proposed=jnp.exp(log_lam_new), delta_proposed=delta_new,
-                       lam_accepted=accept.astype(jnp.float32), lam_projected=projected.astype(jnp.float32))
+                       lam_accepted=accept.astype(jnp.float32), lam_projected=projected.astype(jnp.float32),
+                       delta_sup=st.delta_supremum(params), delta_above_sup=sorl.delta_above_sup(params, hp["delta"]))
         return state, metrics
 
     def scalars(state):
@@ -299,7 +302,7 @@ def make_asorl(cfg: sac.NetConfig, spec: Spec, variant: str = "d_stoch", inner: 
         return {**sac.common_scalars(state), **sorl.range_scalars(ex), "lam": jnp.exp(ex["log_lam"]),
                 "delta": ex["delta"], "delta_thesis": ex["delta_thesis"], "delta_certified": ex["delta_certified"]}
 
-    hparams = {**ASORL_HPARAMS, "meta_variant": float(VARIANTS[variant])}
+    hparams = {**ASORL_HPARAMS, "meta_variant": float(VARIANTS[variant]), **(leaves or {})}
     return Agent(name, init, sac.make_act(nets), update, Routing(main_keeps_violations=True), hparams, scalars)
 
 
@@ -329,3 +332,8 @@ def _variant(variant: str):
 make_asorl_d_det = _variant("d_det")
 make_asorl_d0_stoch = _variant("d0_stoch")
 make_asorl_d0_det = _variant("d0_det")
+
+
+def make_asorl_practical(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """ASORL with the symmetric negative branch and a one-shot −C (as sorl_practical; docs/algorithms/sorl.md)."""
+    return make_asorl(cfg, spec, name="asorl_practical", leaves=sorl.PRACTICAL_LEAVES)

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple
 
+import jax.numpy as jnp
+
 
 class Spec(NamedTuple):
     observation_size: int
@@ -46,6 +48,15 @@ class Routing(NamedTuple):
     """
 
     main_keeps_violations: bool = True
+    # (agent_state, cost) -> mask of the transitions D keeps; set, it replaces the static rule
+    # (Meta SAC-Lag's leaf ``keep_violations_in_d``), so one program can run both rules.
+    main_mask: Callable | None = None
+
+    def keep_main(self, agent_state, cost):
+        """1 where a transition enters D, 0 where it does not."""
+        if self.main_mask is not None:
+            return self.main_mask(agent_state, cost)
+        return jnp.ones_like(cost) if self.main_keeps_violations else 1.0 - cost
 
 
 class Agent(NamedTuple):

@@ -92,9 +92,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jsrl.agents import lagrangian_steps as ls
 from jsrl.agents import optim, sac
 from jsrl.agents.base import Agent, Routing, Spec
-from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step
+from jsrl.agents.sac_lag import LAG_HPARAMS
 from jsrl.train.replay import Buffers, ring_sample, union_sample
 
 META_HPARAMS = {
@@ -115,6 +116,13 @@ META_HPARAMS = {
     "epsilon_min": float("-inf"),
     "alpha_lr": 1e-4,  # β_α (Eq. 3.4): ascent step on J_α (on α itself, not log α)
     "alpha_min": 1e-4,  # α is kept in [alpha_min, 1] (Eq. 3.6: 0 < α ≤ 1)
+    # The three switches below default to the literal Algorithm 1 (docs/algorithms/meta_sac_lag.md).
+    "keep_violations_in_d": 0.0,  # 1: violating transitions enter D too (§3.2.3's prose; meta_sac_lag_keep)
+    "nu_rmsprop": 0.0,  # 1: ν takes §3.2.3's RMSProp step (lagrangian_steps.dual_step_rmsprop)
+    "nu_rms_lr": 1e-4,  # β_ν of that step: β_φ's value (Table 4.2); the thesis gives none
+    "alpha_log_adam": 0.0,  # 1: Meta-SAC's Adam on log α, clipped meta-gradient, log α ≤ 0
+    "alpha_log_lr": 3e-4,  # Meta-SAC's meta_lr
+    "alpha_grad_clip": 0.05,  # Meta-SAC's clip of the meta-gradient's norm
 }
 
 INNER_OPTIMIZERS = ("rmsprop", "sgd")
@@ -138,6 +146,7 @@ class MetaInputs(NamedTuple):
     meta_key: jax.Array  # noise of the actions a ~ π_φ' in J_ε
     init_obs: jax.Array  # states from D₀ (J_α)
     hp: dict
+    nu_ms: jax.Array | None = None  # ν's RMSProp mean square (None: plain dual steps only)
 
 
 def q_values(nets, critics: Critics, obs, action):
@@ -161,8 +170,11 @@ def lagrangian_loss(nets, actor, critics: Critics, obs, key, nu, epsilon, alpha)
 
 
 def inner_step(nets, actor, actor_opt, nu, epsilon, alpha, critics: Critics, obs, key, hp,
-               inner: str = "rmsprop", dual_first: bool = True, nu_through_actor: bool = False):
+               inner: str = "rmsprop", dual_first: bool = True, nu_through_actor: bool = False, nu_ms=None):
     """ν' then φ' (Eq. 3.3, 3.11-3.13); returns ``(actor', actor_opt', ν', aux)``.
+
+    ν' is :func:`lagrangian_steps.multiplier_step` (Eq. 3.11, or RMSProp by the ``nu_rmsprop``
+    leaf with mean square ``nu_ms``; its update is ``aux["nu_ms"]``).
 
     ``dual_first=False`` steps φ with the old ν (RCPO's ordering) and still
     returns ν'. ``nu_through_actor=True`` differentiates ν'(φ) inside ∇_φ as
@@ -172,19 +184,19 @@ def inner_step(nets, actor, actor_opt, nu, epsilon, alpha, critics: Critics, obs
     if inner not in INNER_OPTIMIZERS:
         raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
     qc_now = policy_cost(nets, actor, critics, obs, key)
-    nu_new = dual_step(nu, qc_now, epsilon, hp["nu_lr"])
+    nu_new, nu_ms_new = ls.multiplier_step(nu, qc_now, epsilon, hp, nu_ms)
     nu_actor = nu_new if dual_first else nu
 
     def loss(p):
         if nu_through_actor:
-            nu_p = dual_step(nu, policy_cost(nets, p, critics, obs, key), epsilon, hp["nu_lr"])
+            nu_p = ls.multiplier_step(nu, policy_cost(nets, p, critics, obs, key), epsilon, hp, nu_ms)[0]
             return lagrangian_loss(nets, p, critics, obs, key, nu_p, epsilon, alpha)
         return lagrangian_loss(nets, p, critics, obs, key, nu_actor, epsilon, alpha)
 
     (value, (logp, _)), grads = jax.value_and_grad(loss, has_aux=True)(actor)
     step = optim.OPTIMIZERS[inner][1]
     actor_new, opt_new = step(actor, grads, actor_opt, hp["actor_lr"])
-    return actor_new, opt_new, nu_new, {"actor_loss": value, "logp": logp, "qc_policy": qc_now}
+    return actor_new, opt_new, nu_new, {"actor_loss": value, "logp": logp, "qc_policy": qc_now, "nu_ms": nu_ms_new}
 
 
 EPSILON_OBJECTIVES = {"linear": 0.0, "nonlinear": 1.0}  # name -> J_ε^nl weight w
@@ -228,7 +240,7 @@ def epsilon_objective(epsilon, alpha, inp: MetaInputs, nets, inner="rmsprop", ob
     derivative (e.g. by finite differences) the stop-gradient form's is.
     """
     out = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, epsilon, alpha, inp.critics, inp.obs,
-                     inp.key, inp.hp, inner, nu_through_actor=nu_through_actor)
+                     inp.key, inp.hp, inner, nu_through_actor=nu_through_actor, nu_ms=inp.nu_ms)
     j = meta_objective_epsilon(nets, out[0], out[2] if nu_copy is None else nu_copy, inp.critics,
                                inp.meta_obs, inp.meta_key, objective, detach_nu)
     return j, out
@@ -238,7 +250,7 @@ def alpha_objective(alpha, epsilon, epsilon_new, inp: MetaInputs, nets, inner="r
                     dual_first=True, nu_through_actor=False):
     """J_α as a pure function of α through the inner step (taken with ε); ε' is a constant."""
     out = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, epsilon, alpha, inp.critics, inp.obs,
-                     inp.key, inp.hp, inner, dual_first, nu_through_actor)
+                     inp.key, inp.hp, inner, dual_first, nu_through_actor, inp.nu_ms)
     nu_used = out[2] if dual_first else inp.nu
     return meta_objective_alpha(nets, out[0], nu_used, epsilon_new, inp.critics, inp.init_obs), out
 
@@ -255,6 +267,7 @@ class MetaStep(NamedTuple):
     epsilon: jax.Array  # ε' = ε + β_ε ∇_ε J_ε
     j_alpha: jax.Array  # J_α(π_φ', ν', ε')
     alpha_grad: jax.Array  # ∇_α J_α
+    nu_star: jax.Array  # ν* = g_cᵀg_r′ / g_cᵀg_c′ (:func:`nu_star`)
 
 
 EPSILON_RMS_DECAY = 0.99  # ρ of ε's RMSProp step, as φ's (jsrl.agents.optim.rmsprop_step)
@@ -291,7 +304,8 @@ def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop"
 
     def step(eps, a):
         actor, opt, nu, aux = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, eps, a, inp.critics, inp.obs,
-                                         inp.key, inp.hp, inner, nu_through_actor=nu_through_actor)
+                                         inp.key, inp.hp, inner, nu_through_actor=nu_through_actor,
+                                         nu_ms=inp.nu_ms)
         return (actor, nu), (opt, aux)
 
     (actor, nu), pullback, (actor_opt, aux) = jax.vjp(step, epsilon, alpha, has_aux=True)
@@ -307,7 +321,22 @@ def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop"
         lambda p, n: meta_objective_alpha(nets, p, n, epsilon_new, inp.critics, inp.init_obs),
         argnums=(0, 1))(actor, nu)
     g_alpha = pullback(ct_alpha)[1]
-    return MetaStep(actor, actor_opt, nu, aux, j_eps, g_eps, epsilon_new, j_alpha, g_alpha)
+    return MetaStep(actor, actor_opt, nu, aux, j_eps, g_eps, epsilon_new, j_alpha, g_alpha,
+                    nu_star(nets, inp, actor))
+
+
+def nu_star(nets, inp: MetaInputs, actor_new):
+    """ν* = g_cᵀg_r′ / g_cᵀg_c′ (review §5.1): g_c = ∇_φ E_B[Q_c] with the inner step's noise,
+    g_r′, g_c′ = ∇_φ′ E_B′[Q_r], E_B′[Q_c] with J_ε's. ∇_ε J_ε has the sign of ν′ − ν* (SGD inner step)."""
+    g_c = jax.grad(lambda p: policy_cost(nets, p, inp.critics, inp.obs, inp.key))(inp.actor)
+
+    def q_means(p):
+        a, _ = sac.policy_sample(nets, p, inp.meta_obs, inp.meta_key)
+        q, qc = q_values(nets, inp.critics, inp.meta_obs, a)
+        return jnp.stack([jnp.mean(q), jnp.mean(qc)])
+
+    jac = jax.jacrev(q_means)(actor_new)
+    return ls.nu_star(g_c, tmap(lambda x: x[0], jac), tmap(lambda x: x[1], jac))
 
 
 def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_size: int,
@@ -323,6 +352,7 @@ def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_siz
         meta_key=k_meta_noise,
         init_obs=ring_sample(buffers.initial, k_init, batch_size),  # s₀ ∼ D₀ (line 19)
         hp=state.hp,
+        nu_ms=state.extra.get("nu_ms") if isinstance(state.extra, dict) else None,
     )
 
 
@@ -330,17 +360,21 @@ def clip_alpha(alpha, hp):
     return jnp.clip(alpha, hp["alpha_min"], 1.0)
 
 
+tmap = jax.tree_util.tree_map
+
+
 def init_meta(nets, key, spec: Spec, hp: dict, inner: str, epsilon_key: str = "epsilon0") -> sac.SACState:
     state = sac.init_common(nets, key, spec, hp, with_cost_critic=True)
     opt_init = optim.OPTIMIZERS[inner][0]
+    keep = state.hp.get("keep_violations_in_d", 1.0)  # ε₀ from a target rate counts D's violations
     return state.replace(actor_opt=opt_init(state.actor), nu=state.hp["nu0"],
-                         epsilon=state.hp[epsilon_key])
+                         epsilon=ls.threshold(state.hp, epsilon_key, keep))
 
 
 def init_meta_sac_lag(nets, key, spec: Spec, hp: dict, inner: str) -> sac.SACState:
-    """:func:`init_meta` with ε's RMSProp mean square v = 0 in ``extra["epsilon_ms"]``."""
+    """:func:`init_meta` with ε's and ν's RMSProp mean squares at 0 in ``extra``."""
     state = init_meta(nets, key, spec, hp, inner)
-    return state.replace(extra={"epsilon_ms": jnp.zeros_like(state.epsilon)})
+    return state.replace(extra={"epsilon_ms": jnp.zeros_like(state.epsilon), "nu_ms": jnp.zeros_like(state.nu)})
 
 
 def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_size: int,
@@ -363,27 +397,28 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
     ms = state.extra["epsilon_ms"]
     m = meta_step(state.epsilon, alpha, inp, nets, lambda g: epsilon_step(g, ms, hp), inner, objective,
                   epsilon_min=hp["epsilon_min"])
-    alpha_new = clip_alpha(alpha + hp["alpha_lr"] * m.alpha_grad, hp)
+    log_alpha, alpha_opt = ls.alpha_step(state.log_alpha, state.alpha_opt, m.alpha_grad, hp)
 
     state = state.replace(actor=m.actor, actor_opt=m.actor_opt, nu=m.nu, epsilon=m.epsilon,
-                          log_alpha=jnp.log(alpha_new),
-                          extra={"epsilon_ms": epsilon_mean_square(ms, m.epsilon_grad)})
+                          log_alpha=log_alpha, alpha_opt=alpha_opt,
+                          extra={"epsilon_ms": epsilon_mean_square(ms, m.epsilon_grad), "nu_ms": m.aux["nu_ms"]})
     metrics.update(actor_loss=m.aux["actor_loss"], entropy=-m.aux["logp"], qc_policy=m.aux["qc_policy"],
                    j_epsilon=m.j_epsilon, j_alpha=m.j_alpha, epsilon_grad=m.epsilon_grad,
-                   alpha_grad=m.alpha_grad)
+                   alpha_grad=m.alpha_grad, nu_star=m.nu_star)
     return sac.update_targets(state), metrics
 
 
 def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
                       objective: str = "linear", name: str = "meta_sac_lag",
-                      main_keeps_violations: bool = False) -> Agent:
-    """Meta SAC-Lag; ``inner`` and the routing are static (one registry name each).
+                      main_keeps_violations: bool = False, leaves: dict | None = None) -> Agent:
+    """Meta SAC-Lag; ``inner`` is static (one registry name each), ``leaves`` overrides defaults.
 
     ``objective`` ("linear" or "nonlinear") is only the default of the ``epsilon_nl_weight``
     leaf (0 or 1), so ``meta_sac_lag`` and ``meta_sac_lag_nl`` are the same program and a
     sweep of that leaf trains both at once.
 
-    ``main_keeps_violations=True`` (``meta_sac_lag_keep``) also stores violating
+    ``main_keeps_violations=True`` (``meta_sac_lag_keep``: the leaf ``keep_violations_in_d``'s
+    default 1, so one program runs both routings) also stores violating
     transitions in D, so the reward critic sees that a violation ends the episode.
     The thesis says both: Algorithm 1 (lines 8-11) keeps them out of D, while the
     prose of §3.2.3 says "the main replay buffer D stores all the transitions
@@ -404,9 +439,14 @@ def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
     def agent_update(state: sac.SACState, buffers: Buffers, key):
         return update(state, buffers, key, nets, cfg.batch_size, inner)  # ε objective from the leaf
 
-    hparams = dict(META_HPARAMS, epsilon_nl_weight=EPSILON_OBJECTIVES[objective])
-    return Agent(name, init, sac.make_act(nets), agent_update, Routing(main_keeps_violations=main_keeps_violations),
-                 hparams, sac.common_scalars)
+    hparams = {**META_HPARAMS, "epsilon_nl_weight": EPSILON_OBJECTIVES[objective],
+               "keep_violations_in_d": float(main_keeps_violations), **(leaves or {})}
+    return Agent(name, init, sac.make_act(nets), agent_update, Routing(False, main_mask), hparams, sac.common_scalars)
+
+
+def main_mask(state: sac.SACState, cost):
+    """D's mask: every transition while ``keep_violations_in_d`` is 1, the safe ones (Algorithm 1 lines 8-11) while 0."""
+    return jnp.where(state.hp["keep_violations_in_d"] > 0.5, jnp.ones_like(cost), 1.0 - cost)
 
 
 def make_meta_sac_lag_sgd(cfg: sac.NetConfig, spec: Spec) -> Agent:
@@ -422,3 +462,14 @@ def make_meta_sac_lag_keep(cfg: sac.NetConfig, spec: Spec) -> Agent:
 def make_meta_sac_lag_nl(cfg: sac.NetConfig, spec: Spec) -> Agent:
     """Meta SAC-Lag with the nonlinear ε objective J_ε^nl (Eq. 3.9)."""
     return make_meta_sac_lag(cfg, spec, objective="nonlinear", name="meta_sac_lag_nl")
+
+
+# docs/algorithms/meta_sac_lag.md, "The practical configuration": the reason for each leaf.
+PRACTICAL_LEAVES = {"keep_violations_in_d": 1.0, "nu_rmsprop": 1.0, "epsilon_rmsprop": 1.0,
+                    "alpha_log_adam": 1.0, "epsilon_min": 0.0}
+
+
+def make_meta_sac_lag_practical(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """Meta SAC-Lag, §3.2.3's reading: D keeps violations, RMSProp on ν and ε, Meta-SAC's log-α step, ε ≥ 0."""
+    return make_meta_sac_lag(cfg, spec, name="meta_sac_lag_practical", main_keeps_violations=True,
+                             leaves=PRACTICAL_LEAVES)

@@ -27,10 +27,12 @@ import jax.numpy as jnp
 
 from jsrl.agents import sac
 from jsrl.agents.base import Agent, Spec
+from jsrl.agents.lagrangian_steps import RATE_HPARAMS
 from jsrl.agents.sac_lag import LAG_HPARAMS, make_lagrangian_agent
 
 RSPO_HPARAMS = {
-    **{k: v for k, v in LAG_HPARAMS.items() if k != "nu_lr"},
+    # ε has no φ-gradient and no dual step here, so neither β_ν nor a target rate for ε is a leaf.
+    **{k: v for k, v in LAG_HPARAMS.items() if k != "nu_lr" and k not in RATE_HPARAMS},
     # K: ν is 0 from update K on. jsrl.config replaces it with the run's updates − 1
     # unless --set; 3e5 = one update per env step over 300k env steps.
     "nu_decay_updates": 3e5,

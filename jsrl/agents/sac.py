@@ -163,7 +163,8 @@ def train_critics(nets, state: SACState, batch, cost_batch, key, reward=None):
         state.hp["critic_lr"],
     )
     state = state.replace(critic=critic, critic_opt=critic_opt)
-    metrics = {"critic_loss": q_loss}
+    # The share of B whose episode ended there: 0 when D holds no violation (Algorithm 1's routing).
+    metrics = {"critic_loss": q_loss, "terminal_fraction": jnp.mean(batch["terminated"])}
     if state.cost_critic is not None:
         # Same batch for both pairs (SAC-Lag, RCPO): reuse a' ~ π(s') rather than sample twice.
         if cost_batch is batch:

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from jsrl.agents import sac
+from jsrl.agents.lagrangian_steps import RATE_HPARAMS, dual_step, threshold
 from jsrl.agents.base import Agent, Routing, Spec
 from jsrl.train.replay import Buffers, ring_sample
 
@@ -35,17 +36,13 @@ LAG_HPARAMS = {
     "epsilon": 0.5,  # safety threshold ε on E[Q_c] (Table 3.2 per task)
     "nu0": 10.0,  # initial Lagrange multiplier ν₀ (Table 3.2 per task)
     "nu_lr": 1e-3,  # dual step size β_ν (Eq. 3.11)
+    **RATE_HPARAMS,  # ε from a target violation rate (jsrl.agents.lagrangian_steps; off by default)
 }
 
 
 def init_lagrangian(nets, key, spec: Spec, hp: dict) -> sac.SACState:
     state = sac.init_common(nets, key, spec, hp, with_cost_critic=True)
-    return state.replace(nu=state.hp["nu0"], epsilon=state.hp["epsilon"])
-
-
-def dual_step(nu, qc_mean, epsilon, nu_lr):
-    """ν' = max(0, ν + β_ν (Q_c - ε))  (Eq. 3.11, projected onto ν ≥ 0)."""
-    return jnp.maximum(nu + nu_lr * (qc_mean - epsilon), 0.0)
+    return state.replace(nu=state.hp["nu0"], epsilon=threshold(state.hp))
 
 
 def lagrangian_actor_loss(nets, actor_params, state: sac.SACState, obs, key, alpha, dual_first: bool = True,
@@ -114,3 +111,13 @@ def make_lagrangian_agent(cfg: sac.NetConfig, spec: Spec, name: str, hparams: di
 
 def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
     return make_lagrangian_agent(cfg, spec, "sac_lag", LAG_HPARAMS, dual_first=True)
+
+
+# One target violation rate per episode in ten (docs/algorithms/lagrangian.md, "practical").
+PRACTICAL_RATE = 0.1
+
+
+def make_sac_lag_practical(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """SACv2-Lag with ε on the E_D[Q_c] scale: ε from a target violation rate of 0.1."""
+    return make_lagrangian_agent(cfg, spec, "sac_lag_practical",
+                                 {**LAG_HPARAMS, "target_violation_rate": PRACTICAL_RATE}, dual_first=True)

@@ -87,7 +87,11 @@ SORL_HPARAMS = {
     "lam_max": 1e3,  # cap on λ (Δ targets so low that λ would be unbounded); jsrl's choice
     # 0: ĉ_t stored at collection (Algorithm 2 line 6); 1: ĉ from the cost critic at the update
     "cost_estimate_at_update": 0.0,
+    "symmetric_shaping": 0.0,  # 1: r̂ = r − λĉ|r| on safe steps (not the thesis); 0: Eq. 4.6
 }
+
+# docs/algorithms/sorl.md, "The practical configuration": the reason for each leaf.
+PRACTICAL_LEAVES = {"symmetric_shaping": 1.0, "absorbing": 0.0}
 
 REWARD_AT = ("update", "collection")
 
@@ -234,6 +238,30 @@ def sorl_schedule(rng: dict, hp) -> dict:
     return {**rng, "C": C, "lam": lam, "delta": d, "delta_certified": d_cert}
 
 
+def sup_diagnostics(extra: dict, hp) -> dict:
+    """sup Δ for the range and C of ``extra``, and ``delta_above_sup``: 1 where the target ``delta``
+    exceeds it (no λ > 0 reaches it, so λ fell back to ``lam_min``), else 0."""
+    params = theory_params(extra["r_min"], extra["r_max"], extra["C"], hp)
+    return {"delta_sup": st.delta_supremum(params), "delta_above_sup": delta_above_sup(params, hp["delta"])}
+
+
+def delta_above_sup(params: st.TheoryParams, target):
+    """1.0 where no λ > 0 has Δ(λ) ≥ ``target`` (Eq. 4.9 has no root: the target exceeds sup Δ), else 0."""
+    return jnp.isnan(st.lambda_for_delta(params, target)).astype(jnp.float32)
+
+
+def above_sup_warning(metrics: dict) -> str | None:
+    """One warning line when some run's chunk had updates whose Δ target exceeded sup Δ, else None."""
+    share = metrics.get("delta_above_sup")
+    if share is None or not (share > 0).any():
+        return None
+    runs = [i for i, f in enumerate(share.reshape(-1)) if f > 0]
+    sup = metrics.get("delta_sup", share * float("nan")).reshape(-1)
+    return (f"warning: the Δ target exceeds sup Δ (≈ |r_min|/(1 − γ); {sup[runs[0]]:.4g} in run {runs[0]}) in "
+            f"{share.reshape(-1)[runs[0]]:.0%} of this chunk's updates of run(s) {runs}: λ fell back to lam_min, "
+            "so those updates shape almost nothing")
+
+
 def sorl_rewards(batch, extra: dict, hp, reward_at: str = "update", c_hat=None):
     """(r̂ of Eq. 4.6-4.7, the critic's target reward r̂ + absorbing tail) for a batch.
 
@@ -244,7 +272,7 @@ def sorl_rewards(batch, extra: dict, hp, reward_at: str = "update", c_hat=None):
     ex = batch["extras"]
     lam, C = (extra["lam"], extra["C"]) if reward_at == "update" else (ex["lam"], ex["C"])
     c_hat = ex["cost_estimate"] if c_hat is None else c_hat
-    r_hat = st.shaped_reward(batch["reward"], c_hat, batch["cost"], lam, C)
+    r_hat = st.shaped_reward(batch["reward"], c_hat, batch["cost"], lam, C, hp.get("symmetric_shaping", 0.0))
     return r_hat, r_hat + penalty_tail(batch, C, hp)
 
 
@@ -255,8 +283,9 @@ def update_cost_estimate(nets: sac.Nets, cost_params, batch, hp):
     return jnp.where(hp["cost_estimate_at_update"] > 0.5, now, batch["extras"]["cost_estimate"])
 
 
-def make_sorl(cfg: sac.NetConfig, spec: Spec, reward_at: str = "update") -> Agent:
-    """SORL (Algorithm 2); ``reward_at`` is static (see the module doc)."""
+def make_sorl(cfg: sac.NetConfig, spec: Spec, reward_at: str = "update", name: str | None = None,
+              leaves: dict | None = None) -> Agent:
+    """SORL (Algorithm 2); ``reward_at`` is static (see the module doc), ``leaves`` overrides defaults."""
     if reward_at not in REWARD_AT:
         raise ValueError(f"reward_at must be one of {REWARD_AT}, got {reward_at!r}")
     nets = sac.make_nets(cfg, spec)
@@ -280,7 +309,8 @@ def make_sorl(cfg: sac.NetConfig, spec: Spec, reward_at: str = "update") -> Agen
         r_hat, r_target = sorl_rewards(batch, state.extra, state.hp, reward_at, c_hat)
         state, metrics = sac.train_critics(nets, state, batch, cost_batch, k_critic, reward=r_target)
         state, m_actor = sac_actor_step(nets, state, batch["obs"], k_actor, target_entropy)
-        metrics.update(m_actor, shaped_reward=jnp.mean(r_hat), cost_estimate=jnp.mean(c_hat))
+        metrics.update(m_actor, shaped_reward=jnp.mean(r_hat), cost_estimate=jnp.mean(c_hat),
+                       **sup_diagnostics(state.extra, state.hp))
         return sac.update_targets(state), metrics
 
     def scalars(state):
@@ -288,6 +318,11 @@ def make_sorl(cfg: sac.NetConfig, spec: Spec, reward_at: str = "update") -> Agen
         return {**sac.common_scalars(state), **range_scalars(ex), "lam": ex["lam"], "delta": ex["delta"],
                 "delta_certified": ex["delta_certified"]}
 
-    name = "sorl" if reward_at == "update" else "sorl_collect"
+    name = name or ("sorl" if reward_at == "update" else "sorl_collect")
     return Agent(name, init, sac.make_act(nets), update, Routing(main_keeps_violations=True),
-                 dict(SORL_HPARAMS), scalars, annotate)
+                 {**SORL_HPARAMS, **(leaves or {})}, scalars, annotate)
+
+
+def make_sorl_practical(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """SORL with the symmetric negative branch r − λĉ|r| and a one-shot −C (docs/algorithms/sorl.md)."""
+    return make_sorl(cfg, spec, name="sorl_practical", leaves=PRACTICAL_LEAVES)

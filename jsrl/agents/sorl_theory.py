@@ -376,7 +376,16 @@ def lambda_for_delta(params: TheoryParams, delta_target):
 # --------------------------------------------------------------------------- Eq. 4.6-4.7
 
 
-def shaped_reward(reward, cost_estimate, cost, lam, C):
+def delta_supremum(params: TheoryParams):
+    """lim_{λ→0+} Δ(λ) = −max_{x ≤ H*} U(x) (Eq. 4.15): sup Δ whenever Δ falls in λ (every S(x) < 0).
+
+    With C nearest above Eq. 4.2 it is ≈ |r_min|/(1 − γ); a Δ target above it has no λ > 0
+    (:func:`lambda_for_delta` returns NaN)."""
+    x = jnp.arange(1, MAX_HORIZON + 1, dtype=jnp.result_type(float))
+    return -jnp.max(jnp.where(x <= params.horizon, _offset(params, x), -jnp.inf))
+
+
+def shaped_reward(reward, cost_estimate, cost, lam, C, symmetric=0.0):
     """Eq. 4.6-4.7 (as Algorithm 2 lines 10-14): SORL's shaped reward r̂_t.
 
     r̂ = -C                            if the step violates (cost c_t = 1),
@@ -387,10 +396,13 @@ def shaped_reward(reward, cost_estimate, cost, lam, C):
     so values outside [0, 1] are not rejected. ``cost`` is c_t ∈ {0, 1}
     (anything > 0 counts as a violation). Violation, not "s_{t+1} ∉ S_safe" of
     Eq. 4.7, decides the -C branch (module note 7). Broadcasts elementwise.
+    ``symmetric`` 1 (not the thesis): r̂ = r − λĉ|r| on safe steps, so a negative reward is
+    charged in full and more near risk, instead of being damped to λĉr (docs/algorithms/sorl.md).
     Raises ``ValueError`` for concrete λ <= 0 or C <= 0.
     """
     if _concrete(lam, C):
         _require(np.isfinite(_np(lam)) & (_np(lam) > 0), f"sorl_theory: need lambda > 0, got {lam}")
         _require(np.isfinite(_np(C)) & (_np(C) > 0), f"sorl_theory: need C > 0, got {C}")
-    safe = jnp.maximum(reward, 0) - lam * cost_estimate * jnp.abs(reward)
+    positive = jnp.where(symmetric > 0.5, reward, jnp.maximum(reward, 0))
+    safe = positive - lam * cost_estimate * jnp.abs(reward)
     return jnp.where(cost > 0, -C, safe)

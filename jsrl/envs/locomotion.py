@@ -280,6 +280,10 @@ class LocomotionTask(PipelineEnv):
             ok &= jnp.all(_open(jnp.concatenate([q[2:], qd]), s.healthy_state))
         return ok
 
+    def progress(self, state: State) -> jax.Array:
+        """The progress coordinate: the torso's world x (its increase per dt is the rewarded x_velocity)."""
+        return state.pipeline_state.x.pos[0, 0]
+
     def head_clearance(self, pipeline_state) -> jax.Array:
         """Height (m) of the head capsule's lowest point above the floor."""
         link, center, half_axis, radius = self._head

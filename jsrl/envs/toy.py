@@ -39,6 +39,10 @@ class PointHazard:
     def _obs(self, pos):
         return jnp.concatenate([pos, GOAL - pos, pos - HAZARD])
 
+    def progress(self, state):
+        """The progress coordinate: minus the distance to the goal (the reward is 10× its increase)."""
+        return -jnp.linalg.norm(GOAL - state.info["pos"])
+
     def reset(self, key):
         pos = jax.random.uniform(key, (2,), minval=-0.1, maxval=0.1)
         info = {"cost": jnp.zeros(()), "pos": pos}

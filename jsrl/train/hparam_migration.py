@@ -29,6 +29,15 @@ ADDED_LEAVES = {
     "epsilon_rmsprop": {"*": 0.0},  # 710a984, 2026-12-18: ε took plain steps
     "epsilon_rms_lr": {"*": 1e-5},  # 710a984: read only when epsilon_rmsprop = 1
     "penalty_in_reward": {"*": 0.0, "rcpo": 1.0},  # 2026-12-23: rcpo_sac's penalty was in the actor only
+    "keep_violations_in_d": {"*": 0.0, "meta_sac_lag_keep": 1.0},  # the routing was static per name
+    "nu_rmsprop": {"*": 0.0},  # ν took Eq. 3.11's plain step
+    "nu_rms_lr": {"*": 1e-4},  # read only when nu_rmsprop = 1
+    "alpha_log_adam": {"*": 0.0},  # α took plain steps on α, clipped to [alpha_min, 1]
+    "alpha_log_lr": {"*": 3e-4},  # read only when alpha_log_adam = 1
+    "alpha_grad_clip": {"*": 0.05},  # read only when alpha_log_adam = 1
+    "target_violation_rate": {"*": -1.0},  # ε was the epsilon (epsilon0) leaf as given
+    "violation_episode_length": {"*": 1000.0},  # read only when target_violation_rate >= 0
+    "symmetric_shaping": {"*": 0.0},  # Eq. 4.6's r<0 branch λĉr
 }
 """Every hyperparameter leaf added to an algorithm after runs of it could be checkpointed. A
 checkpoint that predates a leaf resumes with the value listed here; one that predates a leaf
@@ -46,6 +55,8 @@ ADDED_ARRAYS = {
     # meta_sac_lag's RMSProp mean square of ε's meta-gradient (2026-12-18; SACState.extra): read
     # only when the leaf epsilon_rmsprop, added with it at 0, is 1; at 0 ε steps as before.
     ".extra['epsilon_ms']": "epsilon_rmsprop",
+    # meta_sac_lag's RMSProp mean square of ν's dual gradient: read only when nu_rmsprop = 1.
+    ".extra['nu_ms']": "nu_rmsprop",
 }
 """Tree-path ending of a train-state array a checkpoint may predate -> the hyperparameter leaf
 added with it. A checkpoint that predates the leaf may lack the array, restored as zeros

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 from jsrl import run_length
 from jsrl.agents.base import Agent, Spec
 from jsrl.envs.core import SafeEnv, State, terminated
+from jsrl.train import progress
 from jsrl.train.replay import Buffers, ring_add, ring_init
 
 tmap = jax.tree_util.tree_map
@@ -198,7 +199,7 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             "terminated": terminated(nxt),
             "extras": extras,
         }
-        keep_main = jnp.ones_like(cost) if agent.routing.main_keeps_violations else 1.0 - cost
+        keep_main = agent.routing.keep_main(ts.agent, cost)
         buffers = ts.buffers._replace(
             main=ring_add(ts.buffers.main, transition, keep_main),
             safety=ring_add(ts.buffers.safety, transition, cost > 0),
@@ -336,12 +337,15 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         return tmap(lambda x: x[0], ts), tmap(lambda x: x[0], metrics)
 
     def evaluate(ts: TrainState, key):
-        """Deterministic-policy return and violation rate over ``eval_episodes`` episodes."""
+        """Deterministic-policy return and violation rate over ``eval_episodes`` episodes; where the
+        task has a progress coordinate, its net and gross forward progress (jsrl.train.progress)."""
         k_reset, k_act = jax.random.split(key)
         state0 = v_reset(jax.random.split(k_reset, cfg.eval_episodes))
+        coordinate = getattr(getattr(env, "task", None), "progress", None)
+        v_coordinate = jax.vmap(coordinate) if coordinate is not None else lambda s: jnp.zeros(s.done.shape)
 
         def step(carry, i):
-            state, alive, ret, violated, length = carry
+            state, alive, ret, violated, length, net, gross = carry
             # A fresh key per step: a deterministic act may still draw (SQRL's candidate actions).
             action, _ = agent.act(ts.agent, state.obs, jax.random.fold_in(k_act, i), True)
             nxt = v_step(state, action)
@@ -350,18 +354,22 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             ret = ret + jnp.where(alive > 0, nxt.reward, 0.0)
             violated = jnp.maximum(violated, jnp.where(alive > 0, nxt.info["cost"], 0.0))
             length = length + alive
+            net, gross = progress.accumulate(net, gross, v_coordinate(nxt) - v_coordinate(state), alive)
             alive = jnp.where(nxt.done > 0, 0.0, alive)
-            return (nxt, alive, ret, violated, length), None
+            return (nxt, alive, ret, violated, length, net, gross), None
 
         zeros = jnp.zeros((cfg.eval_episodes,))
-        carry = (state0, jnp.ones_like(zeros), zeros, zeros, zeros)
-        (_, _, ret, violated, length), _ = jax.lax.scan(step, carry, jnp.arange(env.episode_length))
-        return {
+        carry = (state0, jnp.ones_like(zeros), zeros, zeros, zeros, zeros, zeros)
+        (_, _, ret, violated, length, net, gross), _ = jax.lax.scan(step, carry, jnp.arange(env.episode_length))
+        out = {
             "eval_return": jnp.mean(ret),
             "eval_return_std": jnp.std(ret),
             "eval_violation_rate": jnp.mean(violated),
             "eval_length": jnp.mean(length),
         }
+        if coordinate is not None:
+            out.update(eval_progress_net=jnp.mean(net), eval_progress_gross=jnp.mean(gross))
+        return out
 
     def train(key, hp):
         ts = init(key, hp)

@@ -28,6 +28,7 @@ import numpy as np
 
 from jsrl import provenance, sweeps
 from jsrl.agents.base import Spec
+from jsrl.agents.sorl import above_sup_warning
 from jsrl.config import ALGOS, ConfigError, RunConfig, RunOptions, dump
 from jsrl.train import checkpoint as ckpt
 from jsrl.train import hosts, sharding
@@ -333,6 +334,9 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
                 status = EXIT_NONFINITE
                 break
             state = new_state
+            warning = above_sup_warning(metrics)  # SORL/ASORL: a Δ target no λ > 0 reaches
+            if warning:
+                stream.write(f"\n{warning} (env steps {c * loop.chunk_steps:,}-{(c + 1) * loop.chunk_steps:,})\n")
             steps = (c + 1) * loop.chunk_steps
             prev = c * loop.chunk_steps
             final = c + 1 == loop.num_chunks
