@@ -631,6 +631,7 @@ def test_nu_rmsprop_leaf_steps_nu_by_the_mean_square_of_its_gradient(leaf_update
     (plain, mp), (rms, mr) = run(), run(nu_rmsprop=1.0)
     g = float(mp["qc_policy"]) - float(state.epsilon)
     assert float(mr["qc_policy"]) == float(mp["qc_policy"]) and g != 0.0
+    assert np.isfinite(mp["nu_star"]) and mp["terminal_fraction"] == 0.0  # logged; D holds no terminal row
     nu0, hp = float(state.nu), state.hp
     assert float(plain.nu) == pytest.approx(max(0.0, nu0 + float(hp["nu_lr"]) * g), rel=1e-12)
     ms = 0.01 * g * g

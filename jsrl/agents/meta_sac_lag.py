@@ -1,88 +1,12 @@
 """Meta SAC-Lag (thesis §3.2, Algorithm 1): SAC-Lag whose ε and α are meta-learned.
 
-One update, in the order of Algorithm 1 (lines 12-20):
-
-1. cost critics on D ∪ D_c, reward critics on a batch B ⊂ D (Eq. 2.35, 2.26);
-2. **inner step** (Eq. 3.3), a pure function of (ε, α) — :func:`inner_step`:
-   ν' = max(0, ν + β_ν (E_B[Q_c(s, a~π_φ)] − ε))            (Eq. 3.11)
-   φ' = one step of the inner optimiser on the negated Lagrangian
-        E_B[α log π_φ − Q_r + ν' (Q_c − ε)]                  (Eq. 3.2, 3.12-3.13)
-   The inner optimiser is differentiable RMSProp (thesis §3.2.3; its moments
-   live in ``SACState.actor_opt``) or plain SGD (``meta_sac_lag_sgd``, the
-   setting of the closed-form analysis §3.3.3).
-3. **ε step** on a resampled batch B' ⊂ D:
-   ε' = ε + β_ε ∇_ε J_ε(π_φ'(ε))  with J_ε = E_B'[ν'_copy Q_c − Q_r]  (Eq. 3.5),
-   bounded below by ``epsilon_min`` (default −∞: the thesis does not bound ε),
-   or the nonlinear J_ε^nl of Eq. 3.9 (``meta_sac_lag_nl``): the objective is
-   (1 − w) J_ε + w J_ε^nl with w = ``epsilon_nl_weight`` a hyperparameter *leaf*
-   (0 for ``meta_sac_lag``, 1 for ``meta_sac_lag_nl``), so both variants are one
-   compiled program and ``--sweep epsilon_nl_weight=0,1`` trains them side by side
-   in one vmapped run (the GPU runs a vmapped program's runs for nearly the cost
-   of one). At w ∈ {0, 1} the blend is the one objective to round-off (the
-   other term, finite, is multiplied by 0); computing both terms costs only a
-   few elementwise ops on values J_ε already has. ν'_copy is
-   ``stop_gradient(ν')`` *inside J_ε only*: φ' still depends on ε through ν',
-   and that path is differentiated. (The Lagrangian's own −ν'ε term has no
-   φ-gradient while ν' is a constant of ∇_φ, the default below; with
-   ``nu_through_actor`` the ε → ν' → ∇_φ path of Eq. 3.12–3.15 is there too.)
-4. **α step** on initial states s₀ ∼ D₀ with the deterministic action:
-   α' = clip(α + β_α ∇_α J_α(π_φ'(α), ν', ε'), α_min, 1),
-   J_α = E_D₀[Q_r(s₀, π^det_φ') − ν' (Q_c(s₀, π^det_φ') − ε')]        (Eq. 3.6)
-   The updates are sequential (Eq. 3.4): ε' is the number computed in step 3,
-   a constant of J_α, and ν' does not depend on α.
-
-Both meta-gradients are plain autodiff through the inner step.
-:func:`epsilon_objective` and :func:`alpha_objective` are the reference
-forms (J_ε of ε, J_α of α, each running the inner step itself);
-:func:`update` runs :func:`meta_step`, which linearises the inner step once
-and pulls both objectives' cotangents back through it (same numbers).
-
-Derivation choices (see ``tests/test_meta_sac_lag.py`` for the checks):
-
-* Inside ∇_φ the multiplier ν' is a **constant** (standard dual ascent, like
-  :mod:`jsrl.agents.sac_lag`), not the function ν'(φ) that Eq. 3.12 expands
-  (``nu_through_actor=True`` gives the Eq. 3.12 variant for study). With SGD
-  the exact ε meta-gradient is then
-  ∇_ε J_ε = −k β_ν β_φ ∇_φ Q̄_c(φ)ᵀ [∇_φ' Q̄_r(φ') − ν' ∇_φ' Q̄_c(φ')]
-  with **k = 1** (k = 2 for the Eq. 3.12 variant). The thesis' Eq. 3.19 has
-  k = 3: Eq. 3.15's 2β_φβ_ν ∇Q_c is already the *total* derivative of φ'
-  w.r.t. ε (ν' was substituted out in Eq. 3.13), so adding the path
-  ∇_ε ν' ∇_ν' φ' = β_νβ_φ ∇Q_c in Eq. 3.14 counts it twice.
-* The α meta-gradient with SGD is exactly Eq. 3.26
-  (−β_φ ∇_φ E_B[log π_φ]ᵀ ∇_φ' E_D₀[Q_r − ν' Q_c]) for *any* activation,
-  because ε' is a constant of J_α. Eq. 3.25-3.26 instead argue that the
-  path through ε'(α) vanishes since "ReLU has a zero Hessian": that is false
-  — a ReLU network is multilinear in its weights (∂²/∂W₁∂W₂ ≠ 0) and the
-  actor's tanh squash is curved — so that path is *not* zero; jsrl follows the
-  sequential update (Eq. 3.4) and does not differentiate ε'(α).
-* With a batch, every ∇ above is of a batch mean; log π and the sampled
-  actions use fixed reparameterisation noise (one key per update).
-
-Where the thesis leaves a choice open (jsrl's reading, stated so results can be read right):
-
-* **Direction of J_ε^nl.** Both ε objectives are *ascended* (Eq. 3.4, Algorithm 1
-  line 18), since §3.3.1 offers Eq. 3.9 as a drop-in replacement of Eq. 3.5. The two are
-  of opposite kind: J_ε = ν'Q_c − Q_r is the negated policy objective ("designed to
-  minimize the policy objective", worst case), while J_ε^nl = Q_r(1 − Q_c) grows with
-  reward and falls with cost. As dφ'/dε ∝ +∇_φ Q_c in both, where J_ε tightens ε the
-  nonlinear one can loosen it. A blend 0 < w < 1 has no meaning in the thesis; only
-  w ∈ {0, 1} are registered algorithms.
-* **Plain steps for ν, and for ε by default.** §3.2.3 says RMSProp is used for ν, φ and ε;
-  Eq. 3.11 and Algorithm 1 line 18 write plain steps. jsrl's default takes those: only φ's
-  step is (differentiable) RMSProp, and β_ε multiplies the raw meta-gradient (≈ 1e-7, hence
-  ``epsilon_lr`` = 100), so it does not carry over between network sizes. The leaf
-  ``epsilon_rmsprop`` = 1 gives ε §3.2.3's RMSProp step instead (:func:`epsilon_step`):
-  ε' = ε + β_ε^rms g / (√v' + 1e-8), v' = 0.99 v + 0.01 g², with β_ε^rms =
-  ``epsilon_rms_lr`` (1e-5: the thesis gives no value; per update about the plain default's
-  100 × 1e-7, so ε can cross its range in ~1e5 updates as before) and v the state's
-  ``extra["epsilon_ms"]``, kept up to date under either rule. ε' is not differentiated
-  (J_α takes it as a constant), so this step needs no second derivative. ν keeps Eq. 3.11's
-  plain step, whose β_ν the closed forms of §3.3.3 carry.
-* **ε freezes while ν' = 0.** When the projection of Eq. 3.11 is active, ν' does not
-  depend on ε and the ε term of the Lagrangian is multiplied by ν' = 0, so φ' does not
-  depend on ε and ∇_ε J_ε = 0 exactly (either objective) until ν' is positive again.
-
-Buffers (Algorithm 1 lines 8-12): violating transitions enter D_c only.
+One update in Algorithm 1's order (lines 12-20): critics; the inner step ν' then φ'
+(:func:`inner_step`, Eq. 3.3, 3.11-3.13) as a pure function of (ε, α); ε' by ascent on J_ε
+(Eq. 3.5, or Eq. 3.9 by the ``epsilon_nl_weight`` leaf) on B' ⊂ D; α' by ascent on J_α
+(Eq. 3.6) on s₀ ∼ D₀. Both meta-gradients are autodiff through the inner step
+(:func:`meta_step`: one linearisation, two pullbacks). Derivation choices (Eq. 3.19's
+factor, ν' constant in ∇_φ, Eq. 3.26), the choices the thesis leaves open and every leaf
+(routing, RMSProp on ν and ε, log-α Adam) are in docs/algorithms/meta_sac_lag.md.
 """
 
 from __future__ import annotations

@@ -22,22 +22,24 @@ ADDED_LEAVES = {
     # leaf: {algorithm or "*" for the others: the value that reproduces what it did before the
     # leaf existed}. Listed explicitly rather than read from today's defaults, so a default
     # changed later does not change what an old run resumes with.
-    "epsilon_min": {"*": float("-inf")},  # cce7713, 2026-12-16: ε had no floor
+    "epsilon_min": {"*": float("-inf"), "meta_sac_lag_practical": 0.0},  # cce7713, 2026-12-16: ε had no floor
     "epsilon_nl_weight": {"*": 0.0, "meta_sac_lag_nl": 1.0},  # 5534570, 2026-12-16: Eq. 3.9 for _nl only
     "cost_estimate_at_update": {"*": 0.0},  # 7795d5b, 2026-12-17: r̂ from the ĉ_t stored at collection
     "meta_variant": {"*": 0.0, "asorl_d_det": 1.0, "asorl_d0_stoch": 2.0, "asorl_d0_det": 3.0},  # 49c9838, 12-17
-    "epsilon_rmsprop": {"*": 0.0},  # 710a984, 2026-12-18: ε took plain steps
+    "epsilon_rmsprop": {"*": 0.0, "meta_sac_lag_practical": 1.0},  # 710a984, 2026-12-18: ε took plain steps
     "epsilon_rms_lr": {"*": 1e-5},  # 710a984: read only when epsilon_rmsprop = 1
     "penalty_in_reward": {"*": 0.0, "rcpo": 1.0},  # 2026-12-23: rcpo_sac's penalty was in the actor only
-    "keep_violations_in_d": {"*": 0.0, "meta_sac_lag_keep": 1.0},  # the routing was static per name
-    "nu_rmsprop": {"*": 0.0},  # ν took Eq. 3.11's plain step
+    "keep_violations_in_d": {"*": 0.0, "meta_sac_lag_keep": 1.0, "meta_sac_lag_practical": 1.0},  # the routing was static per name
+    "nu_rmsprop": {"*": 0.0, "meta_sac_lag_practical": 1.0},  # ν took Eq. 3.11's plain step
     "nu_rms_lr": {"*": 1e-4},  # read only when nu_rmsprop = 1
-    "alpha_log_adam": {"*": 0.0},  # α took plain steps on α, clipped to [alpha_min, 1]
+    "alpha_log_adam": {"*": 0.0, "meta_sac_lag_practical": 1.0},  # α took plain steps on α, clipped to [alpha_min, 1]
     "alpha_log_lr": {"*": 3e-4},  # read only when alpha_log_adam = 1
     "alpha_grad_clip": {"*": 0.05},  # read only when alpha_log_adam = 1
-    "target_violation_rate": {"*": -1.0},  # ε was the epsilon (epsilon0) leaf as given
+    "target_violation_rate": {"*": -1.0, "sac_lag_practical": 0.1},  # ε was the epsilon (epsilon0) leaf as given
     "violation_episode_length": {"*": 1000.0},  # read only when target_violation_rate >= 0
-    "symmetric_shaping": {"*": 0.0},  # Eq. 4.6's r<0 branch λĉr
+    "symmetric_shaping": {"*": 0.0, "sorl_practical": 1.0, "asorl_practical": 1.0},  # Eq. 4.6's r<0 branch λĉr
+    # The *_practical presets were registered with these leaves in place, so their entries are
+    # their own defaults (no run of them predates a leaf).
 }
 """Every hyperparameter leaf added to an algorithm after runs of it could be checkpointed. A
 checkpoint that predates a leaf resumes with the value listed here; one that predates a leaf
