@@ -22,6 +22,8 @@ from jsrl.agents.base import Agent, Routing, Spec
 from jsrl.agents.sac_lag import LAG_HPARAMS
 from jsrl.train.replay import Buffers, ring_sample, union_sample
 
+tmap = jax.tree_util.tree_map
+
 META_HPARAMS = {
     **{k: v for k, v in LAG_HPARAMS.items() if k != "epsilon"},
     "epsilon0": 1.0,  # initial safety threshold ε₀ (thesis §3.3.1)
@@ -282,9 +284,6 @@ def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_siz
 
 def clip_alpha(alpha, hp):
     return jnp.clip(alpha, hp["alpha_min"], 1.0)
-
-
-tmap = jax.tree_util.tree_map
 
 
 def init_meta(nets, key, spec: Spec, hp: dict, inner: str, epsilon_key: str = "epsilon0") -> sac.SACState:
