@@ -82,14 +82,20 @@ def test_delta_above_sup_flags_exactly_the_targets_no_lambda_reaches():
     r_min, r_max = jnp.asarray(-1.0), jnp.asarray(3.0)
     C = sorl.terminal_cost(r_min, r_max, hp)
     params = sorl.theory_params(r_min, r_max, C, hp)
-    sup = float(st.delta_supremum(params))
+
+    @jax.jit
+    def numbers(params):
+        sup = st.delta_supremum(params)
+        best = jnp.max(jax.vmap(lambda lam: st.delta(params, lam))(jnp.logspace(-8, 1, 200)))
+        flags = jax.vmap(lambda t: sorl.delta_above_sup(params, t))(jnp.stack([sup * (1 + 1e-4), sup * (1 - 1e-4), 50.0]))
+        return sup, best, flags
+
+    sup, best, flags = (np.asarray(x) for x in numbers(params))
+    sup = float(sup)
     m = 0.01 * 4.0  # C's margin: sup Δ = (|r_min| + m γ^H*) / (1 − γ) (reviews/sorl.md §1.3)
     assert sup == pytest.approx((1.0 + m * 0.99 ** 10) / 0.01, rel=1e-5)
-    lams = jnp.logspace(-8, 1, 200)
-    assert float(jnp.max(jax.vmap(lambda lam: st.delta(params, lam))(lams))) <= sup * (1 + 1e-6)
-    assert float(sorl.delta_above_sup(params, sup * (1 + 1e-4))) == 1.0
-    assert float(sorl.delta_above_sup(params, sup * (1 - 1e-4))) == 0.0
-    assert float(sorl.delta_above_sup(params, 50.0)) == 0.0
+    assert float(best) <= sup * (1 + 1e-6)  # no λ on the grid has a larger margin
+    assert list(flags) == [1.0, 0.0, 0.0]  # just above sup Δ, just below, and an ordinary target
     assert sorl.above_sup_warning({"delta_above_sup": np.zeros(3), "delta_sup": np.full(3, sup)}) is None
     line = sorl.above_sup_warning({"delta_above_sup": np.asarray([0.0, 0.5]), "delta_sup": np.full(2, sup)})
     assert line.startswith("warning: the Δ target exceeds sup Δ") and "[1]" in line and "50%" in line

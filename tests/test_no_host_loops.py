@@ -26,7 +26,8 @@ def _primitives(jaxpr, out):
     return out
 
 
-@pytest.mark.parametrize("algo", sorted(ALGOS))
+# A *_practical preset is its base algorithm with other leaf defaults: the same traced program.
+@pytest.mark.parametrize("algo", sorted(a for a in ALGOS if not a.endswith("_practical")))
 def test_iteration_has_no_data_dependent_while(algo):
     cfg = build_config(algo, "point_hazard", 2, ["chunk_steps=1", "buffer_size=64", "hidden=8",
                                                  "batch_size=4", "episode_length=20"], total_steps=1)
