@@ -26,7 +26,8 @@ def _primitives(jaxpr, out):
     return out
 
 
-@pytest.mark.parametrize("algo", sorted(ALGOS))
+# A *_practical preset is its base algorithm with other leaf defaults: the same traced program.
+@pytest.mark.parametrize("algo", sorted(a for a in ALGOS if not a.endswith("_practical")))
 def test_iteration_has_no_data_dependent_while(algo):
     # chunk_steps=4: one on-policy rollout must hold a minibatch of batch_size samples
     cfg = build_config(algo, "point_hazard", 2, ["chunk_steps=4", "buffer_size=64", "hidden=8",

@@ -1,88 +1,12 @@
 """Meta SAC-Lag (thesis §3.2, Algorithm 1): SAC-Lag whose ε and α are meta-learned.
 
-One update, in the order of Algorithm 1 (lines 12-20):
-
-1. cost critics on D ∪ D_c, reward critics on a batch B ⊂ D (Eq. 2.35, 2.26);
-2. **inner step** (Eq. 3.3), a pure function of (ε, α) — :func:`inner_step`:
-   ν' = max(0, ν + β_ν (E_B[Q_c(s, a~π_φ)] − ε))            (Eq. 3.11)
-   φ' = one step of the inner optimiser on the negated Lagrangian
-        E_B[α log π_φ − Q_r + ν' (Q_c − ε)]                  (Eq. 3.2, 3.12-3.13)
-   The inner optimiser is differentiable RMSProp (thesis §3.2.3; its moments
-   live in ``SACState.actor_opt``) or plain SGD (``meta_sac_lag_sgd``, the
-   setting of the closed-form analysis §3.3.3).
-3. **ε step** on a resampled batch B' ⊂ D:
-   ε' = ε + β_ε ∇_ε J_ε(π_φ'(ε))  with J_ε = E_B'[ν'_copy Q_c − Q_r]  (Eq. 3.5),
-   bounded below by ``epsilon_min`` (default −∞: the thesis does not bound ε),
-   or the nonlinear J_ε^nl of Eq. 3.9 (``meta_sac_lag_nl``): the objective is
-   (1 − w) J_ε + w J_ε^nl with w = ``epsilon_nl_weight`` a hyperparameter *leaf*
-   (0 for ``meta_sac_lag``, 1 for ``meta_sac_lag_nl``), so both variants are one
-   compiled program and ``--sweep epsilon_nl_weight=0,1`` trains them side by side
-   in one vmapped run (the GPU runs a vmapped program's runs for nearly the cost
-   of one). At w ∈ {0, 1} the blend is the one objective to round-off (the
-   other term, finite, is multiplied by 0); computing both terms costs only a
-   few elementwise ops on values J_ε already has. ν'_copy is
-   ``stop_gradient(ν')`` *inside J_ε only*: φ' still depends on ε through ν',
-   and that path is differentiated. (The Lagrangian's own −ν'ε term has no
-   φ-gradient while ν' is a constant of ∇_φ, the default below; with
-   ``nu_through_actor`` the ε → ν' → ∇_φ path of Eq. 3.12–3.15 is there too.)
-4. **α step** on initial states s₀ ∼ D₀ with the deterministic action:
-   α' = clip(α + β_α ∇_α J_α(π_φ'(α), ν', ε'), α_min, 1),
-   J_α = E_D₀[Q_r(s₀, π^det_φ') − ν' (Q_c(s₀, π^det_φ') − ε')]        (Eq. 3.6)
-   The updates are sequential (Eq. 3.4): ε' is the number computed in step 3,
-   a constant of J_α, and ν' does not depend on α.
-
-Both meta-gradients are plain autodiff through the inner step.
-:func:`epsilon_objective` and :func:`alpha_objective` are the reference
-forms (J_ε of ε, J_α of α, each running the inner step itself);
-:func:`update` runs :func:`meta_step`, which linearises the inner step once
-and pulls both objectives' cotangents back through it (same numbers).
-
-Derivation choices (see ``tests/test_meta_sac_lag.py`` for the checks):
-
-* Inside ∇_φ the multiplier ν' is a **constant** (standard dual ascent, like
-  :mod:`jsrl.agents.sac_lag`), not the function ν'(φ) that Eq. 3.12 expands
-  (``nu_through_actor=True`` gives the Eq. 3.12 variant for study). With SGD
-  the exact ε meta-gradient is then
-  ∇_ε J_ε = −k β_ν β_φ ∇_φ Q̄_c(φ)ᵀ [∇_φ' Q̄_r(φ') − ν' ∇_φ' Q̄_c(φ')]
-  with **k = 1** (k = 2 for the Eq. 3.12 variant). The thesis' Eq. 3.19 has
-  k = 3: Eq. 3.15's 2β_φβ_ν ∇Q_c is already the *total* derivative of φ'
-  w.r.t. ε (ν' was substituted out in Eq. 3.13), so adding the path
-  ∇_ε ν' ∇_ν' φ' = β_νβ_φ ∇Q_c in Eq. 3.14 counts it twice.
-* The α meta-gradient with SGD is exactly Eq. 3.26
-  (−β_φ ∇_φ E_B[log π_φ]ᵀ ∇_φ' E_D₀[Q_r − ν' Q_c]) for *any* activation,
-  because ε' is a constant of J_α. Eq. 3.25-3.26 instead argue that the
-  path through ε'(α) vanishes since "ReLU has a zero Hessian": that is false
-  — a ReLU network is multilinear in its weights (∂²/∂W₁∂W₂ ≠ 0) and the
-  actor's tanh squash is curved — so that path is *not* zero; jsrl follows the
-  sequential update (Eq. 3.4) and does not differentiate ε'(α).
-* With a batch, every ∇ above is of a batch mean; log π and the sampled
-  actions use fixed reparameterisation noise (one key per update).
-
-Where the thesis leaves a choice open (jsrl's reading, stated so results can be read right):
-
-* **Direction of J_ε^nl.** Both ε objectives are *ascended* (Eq. 3.4, Algorithm 1
-  line 18), since §3.3.1 offers Eq. 3.9 as a drop-in replacement of Eq. 3.5. The two are
-  of opposite kind: J_ε = ν'Q_c − Q_r is the negated policy objective ("designed to
-  minimize the policy objective", worst case), while J_ε^nl = Q_r(1 − Q_c) grows with
-  reward and falls with cost. As dφ'/dε ∝ +∇_φ Q_c in both, where J_ε tightens ε the
-  nonlinear one can loosen it. A blend 0 < w < 1 has no meaning in the thesis; only
-  w ∈ {0, 1} are registered algorithms.
-* **Plain steps for ν, and for ε by default.** §3.2.3 says RMSProp is used for ν, φ and ε;
-  Eq. 3.11 and Algorithm 1 line 18 write plain steps. jsrl's default takes those: only φ's
-  step is (differentiable) RMSProp, and β_ε multiplies the raw meta-gradient (≈ 1e-7, hence
-  ``epsilon_lr`` = 100), so it does not carry over between network sizes. The leaf
-  ``epsilon_rmsprop`` = 1 gives ε §3.2.3's RMSProp step instead (:func:`epsilon_step`):
-  ε' = ε + β_ε^rms g / (√v' + 1e-8), v' = 0.99 v + 0.01 g², with β_ε^rms =
-  ``epsilon_rms_lr`` (1e-5: the thesis gives no value; per update about the plain default's
-  100 × 1e-7, so ε can cross its range in ~1e5 updates as before) and v the state's
-  ``extra["epsilon_ms"]``, kept up to date under either rule. ε' is not differentiated
-  (J_α takes it as a constant), so this step needs no second derivative. ν keeps Eq. 3.11's
-  plain step, whose β_ν the closed forms of §3.3.3 carry.
-* **ε freezes while ν' = 0.** When the projection of Eq. 3.11 is active, ν' does not
-  depend on ε and the ε term of the Lagrangian is multiplied by ν' = 0, so φ' does not
-  depend on ε and ∇_ε J_ε = 0 exactly (either objective) until ν' is positive again.
-
-Buffers (Algorithm 1 lines 8-12): violating transitions enter D_c only.
+One update in Algorithm 1's order (lines 12-20): critics; the inner step ν' then φ'
+(:func:`inner_step`, Eq. 3.3, 3.11-3.13) as a pure function of (ε, α); ε' by ascent on J_ε
+(Eq. 3.5, or Eq. 3.9 by the ``epsilon_nl_weight`` leaf) on B' ⊂ D; α' by ascent on J_α
+(Eq. 3.6) on s₀ ∼ D₀. Both meta-gradients are autodiff through the inner step
+(:func:`meta_step`: one linearisation, two pullbacks). Derivation choices (Eq. 3.19's
+factor, ν' constant in ∇_φ, Eq. 3.26), the choices the thesis leaves open and every leaf
+(routing, RMSProp on ν and ε, log-α Adam) are in docs/algorithms/meta_sac_lag.md.
 """
 
 from __future__ import annotations
@@ -92,10 +16,13 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jsrl.agents import lagrangian_steps as ls
 from jsrl.agents import optim, sac
 from jsrl.agents.base import Agent, Routing, Spec
-from jsrl.agents.sac_lag import LAG_HPARAMS, dual_step
+from jsrl.agents.sac_lag import LAG_HPARAMS
 from jsrl.train.replay import Buffers, ring_sample, union_sample
+
+tmap = jax.tree_util.tree_map
 
 META_HPARAMS = {
     **{k: v for k, v in LAG_HPARAMS.items() if k != "epsilon"},
@@ -115,6 +42,13 @@ META_HPARAMS = {
     "epsilon_min": float("-inf"),
     "alpha_lr": 1e-4,  # β_α (Eq. 3.4): ascent step on J_α (on α itself, not log α)
     "alpha_min": 1e-4,  # α is kept in [alpha_min, 1] (Eq. 3.6: 0 < α ≤ 1)
+    # The three switches below default to the literal Algorithm 1 (docs/algorithms/meta_sac_lag.md).
+    "keep_violations_in_d": 0.0,  # 1: violating transitions enter D too (§3.2.3's prose; meta_sac_lag_keep)
+    "nu_rmsprop": 0.0,  # 1: ν takes §3.2.3's RMSProp step (lagrangian_steps.dual_step_rmsprop)
+    "nu_rms_lr": 1e-4,  # β_ν of that step: β_φ's value (Table 4.2); the thesis gives none
+    "alpha_log_adam": 0.0,  # 1: Meta-SAC's Adam on log α, clipped meta-gradient, log α ≤ 0
+    "alpha_log_lr": 3e-4,  # Meta-SAC's meta_lr
+    "alpha_grad_clip": 0.05,  # Meta-SAC's clip of the meta-gradient's norm
 }
 
 INNER_OPTIMIZERS = ("rmsprop", "sgd")
@@ -138,6 +72,7 @@ class MetaInputs(NamedTuple):
     meta_key: jax.Array  # noise of the actions a ~ π_φ' in J_ε
     init_obs: jax.Array  # states from D₀ (J_α)
     hp: dict
+    nu_ms: jax.Array | None = None  # ν's RMSProp mean square (None: plain dual steps only)
 
 
 def q_values(nets, critics: Critics, obs, action):
@@ -161,8 +96,11 @@ def lagrangian_loss(nets, actor, critics: Critics, obs, key, nu, epsilon, alpha)
 
 
 def inner_step(nets, actor, actor_opt, nu, epsilon, alpha, critics: Critics, obs, key, hp,
-               inner: str = "rmsprop", dual_first: bool = True, nu_through_actor: bool = False):
+               inner: str = "rmsprop", dual_first: bool = True, nu_through_actor: bool = False, nu_ms=None):
     """ν' then φ' (Eq. 3.3, 3.11-3.13); returns ``(actor', actor_opt', ν', aux)``.
+
+    ν' is :func:`lagrangian_steps.multiplier_step` (Eq. 3.11, or RMSProp by the ``nu_rmsprop``
+    leaf with mean square ``nu_ms``; its update is ``aux["nu_ms"]``).
 
     ``dual_first=False`` steps φ with the old ν (RCPO's ordering) and still
     returns ν'. ``nu_through_actor=True`` differentiates ν'(φ) inside ∇_φ as
@@ -172,19 +110,19 @@ def inner_step(nets, actor, actor_opt, nu, epsilon, alpha, critics: Critics, obs
     if inner not in INNER_OPTIMIZERS:
         raise ValueError(f"inner optimiser must be one of {INNER_OPTIMIZERS}, got {inner!r}")
     qc_now = policy_cost(nets, actor, critics, obs, key)
-    nu_new = dual_step(nu, qc_now, epsilon, hp["nu_lr"])
+    nu_new, nu_ms_new = ls.multiplier_step(nu, qc_now, epsilon, hp, nu_ms)
     nu_actor = nu_new if dual_first else nu
 
     def loss(p):
         if nu_through_actor:
-            nu_p = dual_step(nu, policy_cost(nets, p, critics, obs, key), epsilon, hp["nu_lr"])
+            nu_p = ls.multiplier_step(nu, policy_cost(nets, p, critics, obs, key), epsilon, hp, nu_ms)[0]
             return lagrangian_loss(nets, p, critics, obs, key, nu_p, epsilon, alpha)
         return lagrangian_loss(nets, p, critics, obs, key, nu_actor, epsilon, alpha)
 
     (value, (logp, _)), grads = jax.value_and_grad(loss, has_aux=True)(actor)
     step = optim.OPTIMIZERS[inner][1]
     actor_new, opt_new = step(actor, grads, actor_opt, hp["actor_lr"])
-    return actor_new, opt_new, nu_new, {"actor_loss": value, "logp": logp, "qc_policy": qc_now}
+    return actor_new, opt_new, nu_new, {"actor_loss": value, "logp": logp, "qc_policy": qc_now, "nu_ms": nu_ms_new}
 
 
 EPSILON_OBJECTIVES = {"linear": 0.0, "nonlinear": 1.0}  # name -> J_ε^nl weight w
@@ -228,7 +166,7 @@ def epsilon_objective(epsilon, alpha, inp: MetaInputs, nets, inner="rmsprop", ob
     derivative (e.g. by finite differences) the stop-gradient form's is.
     """
     out = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, epsilon, alpha, inp.critics, inp.obs,
-                     inp.key, inp.hp, inner, nu_through_actor=nu_through_actor)
+                     inp.key, inp.hp, inner, nu_through_actor=nu_through_actor, nu_ms=inp.nu_ms)
     j = meta_objective_epsilon(nets, out[0], out[2] if nu_copy is None else nu_copy, inp.critics,
                                inp.meta_obs, inp.meta_key, objective, detach_nu)
     return j, out
@@ -238,7 +176,7 @@ def alpha_objective(alpha, epsilon, epsilon_new, inp: MetaInputs, nets, inner="r
                     dual_first=True, nu_through_actor=False):
     """J_α as a pure function of α through the inner step (taken with ε); ε' is a constant."""
     out = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, epsilon, alpha, inp.critics, inp.obs,
-                     inp.key, inp.hp, inner, dual_first, nu_through_actor)
+                     inp.key, inp.hp, inner, dual_first, nu_through_actor, inp.nu_ms)
     nu_used = out[2] if dual_first else inp.nu
     return meta_objective_alpha(nets, out[0], nu_used, epsilon_new, inp.critics, inp.init_obs), out
 
@@ -255,6 +193,7 @@ class MetaStep(NamedTuple):
     epsilon: jax.Array  # ε' = ε + β_ε ∇_ε J_ε
     j_alpha: jax.Array  # J_α(π_φ', ν', ε')
     alpha_grad: jax.Array  # ∇_α J_α
+    nu_star: jax.Array  # ν* = g_cᵀg_r′ / g_cᵀg_c′ (:func:`nu_star`)
 
 
 EPSILON_RMS_DECAY = 0.99  # ρ of ε's RMSProp step, as φ's (jsrl.agents.optim.rmsprop_step)
@@ -291,7 +230,8 @@ def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop"
 
     def step(eps, a):
         actor, opt, nu, aux = inner_step(nets, inp.actor, inp.actor_opt, inp.nu, eps, a, inp.critics, inp.obs,
-                                         inp.key, inp.hp, inner, nu_through_actor=nu_through_actor)
+                                         inp.key, inp.hp, inner, nu_through_actor=nu_through_actor,
+                                         nu_ms=inp.nu_ms)
         return (actor, nu), (opt, aux)
 
     (actor, nu), pullback, (actor_opt, aux) = jax.vjp(step, epsilon, alpha, has_aux=True)
@@ -307,7 +247,22 @@ def meta_step(epsilon, alpha, inp: MetaInputs, nets, epsilon_lr, inner="rmsprop"
         lambda p, n: meta_objective_alpha(nets, p, n, epsilon_new, inp.critics, inp.init_obs),
         argnums=(0, 1))(actor, nu)
     g_alpha = pullback(ct_alpha)[1]
-    return MetaStep(actor, actor_opt, nu, aux, j_eps, g_eps, epsilon_new, j_alpha, g_alpha)
+    return MetaStep(actor, actor_opt, nu, aux, j_eps, g_eps, epsilon_new, j_alpha, g_alpha,
+                    nu_star(nets, inp, actor))
+
+
+def nu_star(nets, inp: MetaInputs, actor_new):
+    """ν* = g_cᵀg_r′ / g_cᵀg_c′ (review §5.1): g_c = ∇_φ E_B[Q_c] with the inner step's noise,
+    g_r′, g_c′ = ∇_φ′ E_B′[Q_r], E_B′[Q_c] with J_ε's. ∇_ε J_ε has the sign of ν′ − ν* (SGD inner step)."""
+    g_c = jax.grad(lambda p: policy_cost(nets, p, inp.critics, inp.obs, inp.key))(inp.actor)
+
+    def q_means(p):
+        a, _ = sac.policy_sample(nets, p, inp.meta_obs, inp.meta_key)
+        q, qc = q_values(nets, inp.critics, inp.meta_obs, a)
+        return jnp.stack([jnp.mean(q), jnp.mean(qc)])
+
+    jac = jax.jacrev(q_means)(actor_new)
+    return ls.nu_star(g_c, tmap(lambda x: x[0], jac), tmap(lambda x: x[1], jac))
 
 
 def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_size: int,
@@ -323,6 +278,7 @@ def meta_inputs(state: sac.SACState, batch_obs, buffers: Buffers, key, batch_siz
         meta_key=k_meta_noise,
         init_obs=ring_sample(buffers.initial, k_init, batch_size),  # s₀ ∼ D₀ (line 19)
         hp=state.hp,
+        nu_ms=state.extra.get("nu_ms") if isinstance(state.extra, dict) else None,
     )
 
 
@@ -333,14 +289,15 @@ def clip_alpha(alpha, hp):
 def init_meta(nets, key, spec: Spec, hp: dict, inner: str, epsilon_key: str = "epsilon0") -> sac.SACState:
     state = sac.init_common(nets, key, spec, hp, with_cost_critic=True)
     opt_init = optim.OPTIMIZERS[inner][0]
+    keep = state.hp.get("keep_violations_in_d", 1.0)  # ε₀ from a target rate counts D's violations
     return state.replace(actor_opt=opt_init(state.actor), nu=state.hp["nu0"],
-                         epsilon=state.hp[epsilon_key])
+                         epsilon=ls.threshold(state.hp, epsilon_key, keep))
 
 
 def init_meta_sac_lag(nets, key, spec: Spec, hp: dict, inner: str) -> sac.SACState:
-    """:func:`init_meta` with ε's RMSProp mean square v = 0 in ``extra["epsilon_ms"]``."""
+    """:func:`init_meta` with ε's and ν's RMSProp mean squares at 0 in ``extra``."""
     state = init_meta(nets, key, spec, hp, inner)
-    return state.replace(extra={"epsilon_ms": jnp.zeros_like(state.epsilon)})
+    return state.replace(extra={"epsilon_ms": jnp.zeros_like(state.epsilon), "nu_ms": jnp.zeros_like(state.nu)})
 
 
 def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_size: int,
@@ -363,27 +320,28 @@ def update(state: sac.SACState, buffers: Buffers, key, nets: sac.Nets, batch_siz
     ms = state.extra["epsilon_ms"]
     m = meta_step(state.epsilon, alpha, inp, nets, lambda g: epsilon_step(g, ms, hp), inner, objective,
                   epsilon_min=hp["epsilon_min"])
-    alpha_new = clip_alpha(alpha + hp["alpha_lr"] * m.alpha_grad, hp)
+    log_alpha, alpha_opt = ls.alpha_step(state.log_alpha, state.alpha_opt, m.alpha_grad, hp)
 
     state = state.replace(actor=m.actor, actor_opt=m.actor_opt, nu=m.nu, epsilon=m.epsilon,
-                          log_alpha=jnp.log(alpha_new),
-                          extra={"epsilon_ms": epsilon_mean_square(ms, m.epsilon_grad)})
+                          log_alpha=log_alpha, alpha_opt=alpha_opt,
+                          extra={"epsilon_ms": epsilon_mean_square(ms, m.epsilon_grad), "nu_ms": m.aux["nu_ms"]})
     metrics.update(actor_loss=m.aux["actor_loss"], entropy=-m.aux["logp"], qc_policy=m.aux["qc_policy"],
                    j_epsilon=m.j_epsilon, j_alpha=m.j_alpha, epsilon_grad=m.epsilon_grad,
-                   alpha_grad=m.alpha_grad)
+                   alpha_grad=m.alpha_grad, nu_star=m.nu_star)
     return sac.update_targets(state), metrics
 
 
 def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
                       objective: str = "linear", name: str = "meta_sac_lag",
-                      main_keeps_violations: bool = False) -> Agent:
-    """Meta SAC-Lag; ``inner`` and the routing are static (one registry name each).
+                      main_keeps_violations: bool = False, leaves: dict | None = None) -> Agent:
+    """Meta SAC-Lag; ``inner`` is static (one registry name each), ``leaves`` overrides defaults.
 
     ``objective`` ("linear" or "nonlinear") is only the default of the ``epsilon_nl_weight``
     leaf (0 or 1), so ``meta_sac_lag`` and ``meta_sac_lag_nl`` are the same program and a
     sweep of that leaf trains both at once.
 
-    ``main_keeps_violations=True`` (``meta_sac_lag_keep``) also stores violating
+    ``main_keeps_violations=True`` (``meta_sac_lag_keep``: the leaf ``keep_violations_in_d``'s
+    default 1, so one program runs both routings) also stores violating
     transitions in D, so the reward critic sees that a violation ends the episode.
     The thesis says both: Algorithm 1 (lines 8-11) keeps them out of D, while the
     prose of §3.2.3 says "the main replay buffer D stores all the transitions
@@ -404,9 +362,14 @@ def make_meta_sac_lag(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop",
     def agent_update(state: sac.SACState, buffers: Buffers, key):
         return update(state, buffers, key, nets, cfg.batch_size, inner)  # ε objective from the leaf
 
-    hparams = dict(META_HPARAMS, epsilon_nl_weight=EPSILON_OBJECTIVES[objective])
-    return Agent(name, init, sac.make_act(nets), agent_update, Routing(main_keeps_violations=main_keeps_violations),
-                 hparams, sac.common_scalars)
+    hparams = {**META_HPARAMS, "epsilon_nl_weight": EPSILON_OBJECTIVES[objective],
+               "keep_violations_in_d": float(main_keeps_violations), **(leaves or {})}
+    return Agent(name, init, sac.make_act(nets), agent_update, Routing(False, main_mask), hparams, sac.common_scalars)
+
+
+def main_mask(state: sac.SACState, cost):
+    """D's mask: every transition while ``keep_violations_in_d`` is 1, the safe ones (Algorithm 1 lines 8-11) while 0."""
+    return jnp.where(state.hp["keep_violations_in_d"] > 0.5, jnp.ones_like(cost), 1.0 - cost)
 
 
 def make_meta_sac_lag_sgd(cfg: sac.NetConfig, spec: Spec) -> Agent:
@@ -422,3 +385,14 @@ def make_meta_sac_lag_keep(cfg: sac.NetConfig, spec: Spec) -> Agent:
 def make_meta_sac_lag_nl(cfg: sac.NetConfig, spec: Spec) -> Agent:
     """Meta SAC-Lag with the nonlinear ε objective J_ε^nl (Eq. 3.9)."""
     return make_meta_sac_lag(cfg, spec, objective="nonlinear", name="meta_sac_lag_nl")
+
+
+# docs/algorithms/meta_sac_lag.md, "The practical configuration": the reason for each leaf.
+PRACTICAL_LEAVES = {"keep_violations_in_d": 1.0, "nu_rmsprop": 1.0, "epsilon_rmsprop": 1.0,
+                    "alpha_log_adam": 1.0, "epsilon_min": 0.0}
+
+
+def make_meta_sac_lag_practical(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """Meta SAC-Lag, §3.2.3's reading: D keeps violations, RMSProp on ν and ε, Meta-SAC's log-α step, ε ≥ 0."""
+    return make_meta_sac_lag(cfg, spec, name="meta_sac_lag_practical", main_keeps_violations=True,
+                             leaves=PRACTICAL_LEAVES)
