@@ -161,7 +161,7 @@ def restore(directory: str, template, step: int | None = None, zero_fill: tuple[
     of arrays added to the state since a checkpoint may have been written, whose zero
     reproduces what the run did before (:data:`jsrl.train.hparam_migration.ADDED_ARRAYS`). A
     checkpoint that lacks such an array restores with it zero, and meta ``"zero_filled"`` lists
-    them: one with a manifest says what it lacks; one without (written before 2026-12-17) is read
+    them: one with a manifest says what it lacks; one without (an older jsrl wrote none) is read
     with every such array of the template absent when the whole template does not fit. Any
     other difference is refused.
 
