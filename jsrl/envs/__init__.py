@@ -171,6 +171,8 @@ _register_module("fetch_push_topple", push_topple, push_topple.PushToppleTask, p
 # Obstacle avoidance with a mobile manipulator (no scalar threshold: a forbidden floor region).
 _register_module("franka_close_drawer", franka_drawer, franka_drawer.FrankaCloseDrawerTask, None)
 
+from jsrl.envs import mujoco_c  # noqa: E402,F401  (registers the *_mujoco tasks on the C engine)
+
 ENV_NAMES: tuple[str, ...] = tuple(sorted(_REGISTRY))
 
 TASK_TABLE: list[dict] = [

@@ -312,6 +312,12 @@ class LocomotionTask(PipelineEnv):
 
     # -- env API -------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
+        q, qd = self.initial_q_qd(rng)
+        ps = self.pipeline_init(q, qd)
+        return self.state_at(ps)
+
+    def initial_q_qd(self, rng: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The reset's (q, q̇): init_q plus uniform noise, q̇ uniform (or normal) noise."""
         s = self.spec
         k_q, k_qd = jax.random.split(rng)
         n = s.reset_noise
@@ -320,14 +326,17 @@ class LocomotionTask(PipelineEnv):
             qd = n * jax.random.normal(k_qd, (self.sys.qd_size(),))
         else:
             qd = jax.random.uniform(k_qd, (self.sys.qd_size(),), minval=-n, maxval=n)
-        ps = self.pipeline_init(q, qd)
+        return q, qd
+
+    def state_at(self, ps, stored=None) -> State:
+        """The reset State at pipeline state ``ps`` (kept as ``stored`` when given: another engine's)."""
         zero = jnp.zeros(())
         info = dict(
             cost=zero, velocity=zero, x_velocity=zero, healthy=jnp.ones(()),
             head_contact=zero, head_clearance=zero,
         )
         metrics = dict(reward_forward=zero, reward_ctrl=zero)
-        return State(ps, self._obs(ps), zero, zero, metrics, info)
+        return State(ps if stored is None else stored, self._obs(ps), zero, zero, metrics, info)
 
     def control(self, action: jax.Array) -> jax.Array:
         """Action in [−1, 1] mapped affinely onto each actuator's ctrlrange."""
@@ -335,10 +344,14 @@ class LocomotionTask(PipelineEnv):
         return self._ctrl_lo + (a + 1.0) * 0.5 * (self._ctrl_hi - self._ctrl_lo)
 
     def step(self, state: State, action: jax.Array) -> State:
-        s = self.spec
         ctrl = self.control(action)
         before = state.pipeline_state
-        after = self.pipeline_step(before, ctrl)
+        return self.transition(state, before, self.pipeline_step(before, ctrl), ctrl)
+
+    def transition(self, state: State, before, after, ctrl, stored=None) -> State:
+        """``state`` advanced to pipeline state ``after`` by ``ctrl``: reward, cost, observation
+        (``stored`` replaces ``after`` as the State's pipeline state: another engine's)."""
+        s = self.spec
         m = self.measure(before, after)
         cost = self.cost_from(m["velocity"], m["healthy"], m["head_contact"])
         forward = s.forward_reward_weight * m["x_velocity"]
@@ -346,8 +359,8 @@ class LocomotionTask(PipelineEnv):
         info = {**state.info, **m, "cost": cost}
         metrics = {**state.metrics, "reward_forward": forward, "reward_ctrl": -ctrl_cost}
         return state.replace(
-            pipeline_state=after, obs=self._obs(after), reward=forward - ctrl_cost,
-            done=cost, metrics=metrics, info=info,
+            pipeline_state=after if stored is None else stored, obs=self._obs(after),
+            reward=forward - ctrl_cost, done=cost, metrics=metrics, info=info,
         )
 
     def _obs(self, ps) -> jax.Array:

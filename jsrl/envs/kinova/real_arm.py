@@ -103,10 +103,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import State
-from jax.experimental import io_callback
 
 from jsrl.envs import pour_coffee as pc
 from jsrl.envs.core import SafeEnv
+from jsrl.envs.host_callback import one_env
 from jsrl.envs.kinova import gen3
 from jsrl.envs.kinova.clearance import HostClearances, collision_scale
 from jsrl.envs.kinova.client import ArmClient, ArmReading, _CupKinematics
@@ -183,23 +183,11 @@ def guard_twist(twist, cup_pos, limits: SafetyLimits, dt: float, joints=None, ja
 
 
 def _one_arm(fn, result_shapes):
-    """``io_callback(fn, ..., ordered=True)`` that refuses to be vmapped over more than one env:
-    a batch of one (the training loop's one seed × one env) is the call itself."""
-
-    @jax.custom_batching.custom_vmap
-    def call(*args):
-        return io_callback(fn, result_shapes, *args, ordered=True)
-
-    @call.def_vmap
-    def _one_or_refuse(axis_size, in_batched, *args):
-        if axis_size != 1:
-            raise ValueError(
-                f"RealArmTask drives one physical arm and cannot be vmapped over {axis_size} envs: one arm = "
-                "one env. Step it with jax.jit(env.step) or a lax.scan, or train with one seed and one env.")
-        out = call(*(x[0] if batched else x for x, batched in zip(args, in_batched)))
-        return jax.tree_util.tree_map(lambda o: o[None], out), jax.tree_util.tree_map(lambda _: True, out)
-
-    return call
+    """An ordered host callback that refuses to be vmapped over more than one env: a batch of
+    one (the training loop's one seed × one env) is the call itself."""
+    return one_env(fn, result_shapes, lambda n: (
+        f"RealArmTask drives one physical arm and cannot be vmapped over {n} envs: one arm = "
+        "one env. Step it with jax.jit(env.step) or a lax.scan, or train with one seed and one env."))
 
 
 _F32 = np.float32
