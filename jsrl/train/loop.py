@@ -144,7 +144,9 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
     cfg.validate()
     # A physical task (jsrl.envs.kinova.real_arm): its reset moves hardware, and its state lives
     # outside the train state, so it is reset only when needed, and at the start of every chunk.
-    physical = bool(getattr(getattr(env, "task", None), "physical", False))
+    # So does a wrapped Gymnasium env's (state_on_host: jsrl.envs.gym).
+    task = getattr(env, "task", None)
+    physical = bool(getattr(task, "physical", False) or getattr(task, "state_on_host", False))
     if physical and cfg.branchless:
         raise ValueError(f"{env.name or 'this env'} drives hardware: branchless=True would reset it (a move home) "
                          "on every iteration; use the default branching loop")

@@ -1,0 +1,99 @@
+"""Command line: ``python -m jsrl.evaluate RUN_DIR --env NAME [--backend B] [--episodes K] [--run R]``.
+
+A trained run's deterministic policy on another task or backend, e.g. a policy trained on MJX
+checked on MuJoCo's C engine (``--env walker_velocity_mujoco``). Each run of the directory (or
+``--run R``) is restored from its latest checkpoint (:func:`jsrl.policy.load_policy`) and acts for
+K episodes of the training loop's own evaluation (:func:`jsrl.train.loop.make_train`'s
+``evaluate``) on the named task; stderr gets one line per run (return and violation rate), stdout
+one JSON line with every run's numbers. Bad input: one ``error:`` line, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import types
+
+from jsrl.config import ALGOS, ConfigError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, no usage dump
+        sys.stderr.write(f"error: {message} (see --help)\n")
+        sys.exit(2)
+
+
+def _parser(prog: str) -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (python -m jsrl.run --out)")
+    p.add_argument("--env", required=True, help="the task to evaluate on (e.g. walker_velocity_mujoco)")
+    p.add_argument("--backend", default=None, help="its backend (default: the task's own: mjx, or mujoco for *_mujoco)")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per run (default 10)")
+    p.add_argument("--episode-length", type=int, default=None, help="time limit in steps (default: the task's)")
+    p.add_argument("--run", type=int, default=None, help="evaluate only this run (summary.json's runs; default all)")
+    return p
+
+
+def evaluator(env, algo: str, net, episodes: int, loop):
+    """Jitted ``(agent_state, key) -> metrics``: the training loop's evaluation of ``episodes`` episodes on ``env``."""
+    import jax
+
+    from jsrl.agents.base import Spec
+    from jsrl.train.loop import make_train
+
+    agent = ALGOS[algo][0](net, Spec(env.observation_size, env.action_size))
+    trainer = make_train(env, agent, dataclasses.replace(loop, eval_episodes=episodes))
+    return jax.jit(lambda agent_state, key: trainer.evaluate(types.SimpleNamespace(agent=agent_state), key))
+
+
+def main(argv: list[str] | None = None, prog: str = "python -m jsrl.evaluate") -> int:
+    args = _parser(prog).parse_args(argv)
+    try:
+        if args.episodes < 1 or (args.episode_length is not None and args.episode_length < 1):
+            raise ConfigError("--episodes and --episode-length must be positive")
+        from jsrl.envs import make_env
+        from jsrl.gym import default_backend
+        from jsrl.train.runner import load_run_config, run_table
+
+        cfg = load_run_config(args.run_dir, "run directory")
+        try:
+            backend = args.backend or default_backend(args.env)
+            env = make_env(args.env, backend, args.episode_length)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        runs = run_table(cfg)
+        chosen = runs if args.run is None else [r for r in runs if r["run"] == args.run]
+        if not chosen:
+            raise ConfigError(f"{args.run_dir} holds runs 0-{len(runs) - 1}, not run {args.run}")
+        trained = make_env(cfg.env, cfg.options.backend, cfg.options.episode_length) if not cfg.options.arm else None
+        if trained is not None and (trained.observation_size, trained.action_size) != (env.observation_size,
+                                                                                        env.action_size):
+            raise ConfigError(f"{args.run_dir} trained on {cfg.env} (observation {trained.observation_size}, action "
+                              f"{trained.action_size}); {args.env} has observation {env.observation_size}, action "
+                              f"{env.action_size}")
+        from jsrl.policy import load_policy
+
+        policies = [load_policy(args.run_dir, r["run"]) for r in chosen]  # an unreadable checkpoint: ConfigError
+    except ConfigError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+    import jax
+
+    evaluate = evaluator(env, cfg.algo, cfg.net, args.episodes, cfg.loop)
+    results = []
+    for policy in policies:
+        m = {k: float(v) for k, v in evaluate(policy.state, jax.random.PRNGKey(policy.run["seed"])).items()}
+        results.append({**policy.run, "env_steps": policy.env_steps, **m})
+        sys.stderr.write(f"run {policy.run['run']} (seed {policy.run['seed']}, {policy.env_steps:,} env steps) on "
+                         f"{args.env}/{backend}: return {m['eval_return']:.2f} ± {m['eval_return_std']:.2f}, "
+                         f"violation rate {m['eval_violation_rate']:.2f}, length {m['eval_length']:.0f} "
+                         f"({args.episodes} episodes)\n")
+    sys.stdout.write(json.dumps({"run_dir": args.run_dir, "algo": cfg.algo, "trained_on": cfg.env, "env": args.env,
+                                 "backend": backend, "episodes": args.episodes, "runs": results}) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
