@@ -207,8 +207,9 @@ def default_hparams(algo: str, env: str | None = None) -> dict[str, float]:
 
     hp = dict(factory(NetConfig(hidden=(1,)), Spec(1, 1)).hparams)
     own = NOT_TABLE_3_2.get(algo, frozenset())
-    task = {**{k: v for k, v in TASK_HPARAMS.get(env or "", {}).items() if k not in own},
-            **TASK_ALGO_HPARAMS.get((env or "", algo), {})}
+    env = (env or "").removesuffix("_mujoco")  # a MuJoCo-C task trains with its MJX twin's values
+    task = {**{k: v for k, v in TASK_HPARAMS.get(env, {}).items() if k not in own},
+            **TASK_ALGO_HPARAMS.get((env, algo), {})}
     for k, v in task.items():
         if k in hp:
             hp[k] = v

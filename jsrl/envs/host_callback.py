@@ -30,6 +30,7 @@ def _looped(fn):
     """``fn`` over the leading axis of every argument, its outputs stacked (host side)."""
 
     def run(*args):
+        args = [np.asarray(a) for a in args]  # indexing a numpy array, not a device array, per element
         outs = [fn(*(a[i] for a in args)) for i in range(len(args[0]))]
         return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *outs)
 
