@@ -111,6 +111,13 @@ def test_c_task_vmaps_over_envs_and_seeds():
     assert not np.array_equal(batched[0, 0], batched[1, 2])
 
 
+def test_a_c_task_trains_with_its_twins_default_hyperparameters():
+    from jsrl.config import default_hparams
+
+    assert default_hparams("sac_lag", "humanoid_velocity_mujoco") == default_hparams("sac_lag", "humanoid_velocity")
+    assert default_hparams("sac_lag", "humanoid_velocity")["epsilon"] != default_hparams("sac_lag", "walker_velocity")["epsilon"]
+
+
 def _pendulum_cost(obs, reward, terminated, info):
     return float(obs[2] > 6.0)  # angular velocity above 6 rad/s
 
