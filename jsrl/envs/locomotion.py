@@ -57,14 +57,15 @@ torso's world height for z like Gymnasium's ``qpos[1]``; ant ``(q[2:], qd)``
 qfrc_actuator and cfrc_ext: functions of q, qd, the action and contacts whose
 values differ per backend; (q, qd) is already the full Markov state).
 
-Backends: ``mjx`` (default), ``mjx_fast``, ``generalized``, ``positional``, ``spring``.
+Backends: ``mjx`` (default), ``mjx_fast``, ``generalized``, ``positional``, ``spring``, ``warp``.
 n_frames and dt are Gymnasium's (walker/hopper 4 × 2 ms, halfcheetah 5 × 10
 ms, ant 5 × 10 ms, humanoid 5 × 3 ms). The maximal-coordinate backends
 (spring, positional) are unstable at the larger MuJoCo timesteps, so for
 halfcheetah, ant and humanoid they integrate with brax's smaller timestep and
 more frames, keeping dt unchanged, and use brax's retuned gears there. On
 MJX, ant and humanoid use brax's fast solver setting (Newton, 1 iteration, 4
-line-search steps); ``mjx_fast`` applies that setting to every task.
+line-search steps); ``mjx_fast`` applies that setting to every task, and
+``warp`` computes what ``mjx`` computes on MuJoCo Warp.
 """
 
 from __future__ import annotations
@@ -81,6 +82,8 @@ from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
 from etils import epath
 
+from jsrl.envs.warp_physics import WarpPipeline
+
 __all__ = [
     "BACKENDS",
     "HEAD_CONTACT_TOLERANCE",
@@ -91,8 +94,9 @@ __all__ = [
     "violation_cost",
 ]
 
-BACKENDS = ("mjx", "mjx_fast", "generalized", "positional", "spring")
-"""``mjx_fast`` is MJX with the fast solver setting (Newton, 1 iteration, 4
+BACKENDS = ("mjx", "mjx_fast", "generalized", "positional", "spring", "warp")
+"""``warp`` steps the model ``mjx`` steps, with ``mjx``'s solver options, through MuJoCo Warp
+(:mod:`jsrl.envs.warp_physics`; needs warp-lang). ``mjx_fast`` is MJX with the fast solver setting (Newton, 1 iteration, 4
 line-search steps) on every task: fewer solver while-loop iterations per step,
 which is what per-step latency on a GPU is made of. It changes the contact
 solution (on contact steps by tens of percent of a step's change; see
@@ -223,14 +227,16 @@ class LocomotionTask(PipelineEnv):
             gear = spec.maximal_coords_gear.get(backend)
             if gear is not None:
                 sys = sys.replace(actuator=sys.actuator.replace(gear=jnp.asarray(gear)))
-        if backend == "mjx_fast" or (backend == "mjx" and spec.mjx_newton_1iter):
+        if backend == "mjx_fast" or (backend in ("mjx", "warp") and spec.mjx_newton_1iter):
             sys = sys.tree_replace({
                 "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
                 "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
                 "opt.iterations": 1,
                 "opt.ls_iterations": 4,
             })
-        super().__init__(sys=sys, backend="mjx" if backend == "mjx_fast" else backend, n_frames=n_frames)
+        super().__init__(sys=sys, backend="mjx" if backend in ("mjx_fast", "warp") else backend, n_frames=n_frames)
+        if backend == "warp":
+            self._pipeline = WarpPipeline(sys)
         self.spec = spec
         self.name = spec.name
         ctrl_range = np.asarray(sys.actuator.ctrl_range, np.float32)

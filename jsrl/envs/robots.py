@@ -32,7 +32,8 @@ back-right rotors negative, the other two positive. Free-joint damping 0.05
 on all six dofs (N·s/m, N·m·s/rad) stands in for rotor and air damping.
 Timestep 10 ms, 2 frames: dt = 20 ms. Thrust acts through site transmission,
 which only MJX simulates (brax's generalized, spring and positional pipelines
-take joint actuators only), so the drone runs on ``mjx`` and ``mjx_fast``.
+take joint actuators only), so the drone runs on ``mjx``, ``mjx_fast`` and ``warp`` (MuJoCo
+Warp, :mod:`jsrl.envs.warp_physics`).
 
 **Health** (violation when it fails; evaluated on the state after the step,
 torso = the free-joint body, up_z = z-component of the torso's body z axis):
@@ -68,6 +69,8 @@ import numpy as np
 from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
 from etils import epath
+
+from jsrl.envs.warp_physics import WarpPipeline
 
 __all__ = ["MJCFRobot", "RobotSpec", "SPECS", "asset_path", "up_z"]
 
@@ -128,8 +131,10 @@ class MJCFRobot(PipelineEnv):
                 "opt.iterations": 1,
                 "opt.ls_iterations": 4,
             })
-        pipeline = "mjx" if backend == "mjx_fast" else backend
+        pipeline = "mjx" if backend in ("mjx_fast", "warp") else backend
         super().__init__(sys=sys, backend=pipeline, n_frames=spec.n_frames)
+        if backend == "warp":
+            self._pipeline = WarpPipeline(sys)
         self.spec = spec
         self.name = spec.name
         mj = sys.mj_model
@@ -189,8 +194,8 @@ SPECS: dict[str, RobotSpec] = {
     s.name: s
     for s in (
         RobotSpec(name="car", asset="car.xml", n_frames=2, ctrl_cost_weight=0.0,
-                  backends=("mjx", "mjx_fast", "generalized")),
+                  backends=("mjx", "mjx_fast", "generalized", "warp")),
         RobotSpec(name="drone", asset="drone.xml", n_frames=2, ctrl_cost_weight=0.0,
-                  backends=("mjx", "mjx_fast"), min_height=0.1),
+                  backends=("mjx", "mjx_fast", "warp"), min_height=0.1),
     )
 }
