@@ -99,7 +99,7 @@ def _task_episode_length(env: str) -> int:
 class RunOptions:
     """Host-side options of a run."""
 
-    backend: str = "mjx"  # physics pipeline: mjx | mjx_fast | generalized | positional | spring
+    backend: str = "mjx"  # physics pipeline: mjx | mjx_fast | generalized | positional | spring | warp
     episode_length: int = 1000  # time limit (Gymnasium MuJoCo's 1000 steps); a task's own default comes from its registry entry
     eval_every: int = 50_000  # env steps between deterministic evaluations (0: only at the end)
     checkpoint_every: int = 100_000  # env steps between checkpoints (0: only at the end)

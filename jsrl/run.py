@@ -59,7 +59,7 @@ def make_parser(prog: str = "python -m jsrl.run") -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_positive_int, help="number of seeds (vmapped; default 1)")
     p.add_argument("--steps", type=_positive_int, help="env steps per seed (LoopConfig.total_steps)")
     p.add_argument("--num-envs", type=_positive_int, help="parallel envs per seed")
-    p.add_argument("--backend", help="physics pipeline: mjx (default) | mjx_fast (MJX, Newton solver with 1 iteration: lower GPU latency) | generalized | positional | spring")
+    p.add_argument("--backend", help="physics pipeline: mjx (default) | mjx_fast (MJX, Newton solver with 1 iteration: lower GPU latency) | generalized | positional | spring | warp (MuJoCo Warp: mjx's physics without XLA while loops; needs jsrl[warp])")
     p.add_argument("--out", help="run directory (default runs/<env>/<algo>/<timestamp>)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")

@@ -50,7 +50,7 @@ def _err(capsys, argv):
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "nu_lr=nan"], "--set nu_lr=nan: NaN"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "epsilon=1", "--sweep", "epsilon=1,2"],
      "give epsilon to one of them"),
-    (["--algo", "sac_lag", "--env", "point_hazard", "--backend", "warp"], "unknown backend"),
+    (["--algo", "sac_lag", "--env", "point_hazard", "--backend", "bullet"], "unknown backend"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--num-envs", "16", "--set", "buffer_size=10"],
      "buffer_size (10) must be >= num_envs (16)"),
     (["--algo", "sac_lag", "--env", "point_hazard", "--set", "initial_fill=20000"], "initial_fill (20000) must be <="),

@@ -117,7 +117,7 @@ def test_unknown_name_or_backend_raises_with_choices():
         make_env("walker")
     assert all(n in str(err.value) for n in ENV_NAMES)
     with pytest.raises(ValueError, match="generalized") as err:
-        make_env("walker_velocity", backend="warp")
+        make_env("walker_velocity", backend="bullet")
     assert all(b in str(err.value) for b in loco.BACKENDS)
 
 

@@ -19,8 +19,8 @@ def _import_mjx_without_warp_notice() -> None:
     """Import mujoco.mjx with its "Failed to import warp" notice kept off stdout.
 
     mujoco.mjx *prints* (to stdout) two "Failed to import …warp…" lines whenever the optional
-    Warp backend is not installed; jsrl never uses that backend, and stdout is where
-    ``python -m jsrl.run`` users pipe results. Only those two lines are dropped: anything
+    warp-lang package is not installed; only ``--backend warp`` needs it (and says so in one
+    line), and stdout is where ``python -m jsrl.run`` users pipe results. Only those two lines are dropped: anything
     else the import prints goes to stdout as before.
     """
     captured = io.StringIO()

@@ -65,7 +65,7 @@ halfcheetah, ant and humanoid they integrate with brax's smaller timestep and
 more frames, keeping dt unchanged, and use brax's retuned gears there. On
 MJX, ant and humanoid use brax's fast solver setting (Newton, 1 iteration, 4
 line-search steps); ``mjx_fast`` applies that setting to every task, and
-``warp`` computes what ``mjx`` computes on MuJoCo Warp.
+``warp`` runs the XML's full solver on MuJoCo Warp.
 """
 
 from __future__ import annotations
@@ -95,8 +95,9 @@ __all__ = [
 ]
 
 BACKENDS = ("mjx", "mjx_fast", "generalized", "positional", "spring", "warp")
-"""``warp`` steps the model ``mjx`` steps, with ``mjx``'s solver options, through MuJoCo Warp
-(:mod:`jsrl.envs.warp_physics`; needs warp-lang). ``mjx_fast`` is MJX with the fast solver setting (Newton, 1 iteration, 4
+"""``warp`` steps the MuJoCo model through MuJoCo Warp with the XML's solver options
+(:mod:`jsrl.envs.warp_physics`; needs warp-lang): ``mjx``'s physics, except on ant and humanoid,
+where ``mjx`` takes brax's 1-iteration setting and ``warp`` the full solve (docs/backends.md). ``mjx_fast`` is MJX with the fast solver setting (Newton, 1 iteration, 4
 line-search steps) on every task: fewer solver while-loop iterations per step,
 which is what per-step latency on a GPU is made of. It changes the contact
 solution (on contact steps by tens of percent of a step's change; see
@@ -227,7 +228,7 @@ class LocomotionTask(PipelineEnv):
             gear = spec.maximal_coords_gear.get(backend)
             if gear is not None:
                 sys = sys.replace(actuator=sys.actuator.replace(gear=jnp.asarray(gear)))
-        if backend == "mjx_fast" or (backend in ("mjx", "warp") and spec.mjx_newton_1iter):
+        if backend == "mjx_fast" or (backend == "mjx" and spec.mjx_newton_1iter):
             sys = sys.tree_replace({
                 "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
                 "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP,

@@ -93,6 +93,17 @@ def mj_model_of(sys) -> "mujoco.MjModel":  # noqa: F821
     return mj
 
 
+def _without_iteration_warnings(model):
+    """``model`` whose kernels do not print (on stdout, every step) that the solver used all its
+    iterations: MJX stops there silently, and tasks on brax's 1-iteration setting always do.
+    Buffer overflows (contacts, constraint rows) are still reported."""
+    from mujoco.mjx.warp import mujoco_warp as mjwp
+
+    limits = int(mjwp.OverflowType.ITERATIONS | mjwp.OverflowType.LS_ITERATIONS)
+    impl = model.opt._impl
+    return model.replace(opt=model.opt.replace(_impl=impl.replace(warn_overflow=int(impl.warn_overflow) & ~limits)))
+
+
 def _world_sizes(mj, jax_model) -> tuple[int, int]:
     """(contacts, constraint rows) to allocate per world: MuJoCo Warp's default guess, raised to
     MJX's own static counts for this model where those are larger."""
@@ -112,7 +123,7 @@ class WarpPipeline:
     def __init__(self, sys):
         require_warp()
         self.mj_model = mj_model_of(sys)
-        self.model = mjx.put_model(self.mj_model, impl="warp")
+        self.model = _without_iteration_warnings(mjx.put_model(self.mj_model, impl="warp"))
         self.body_rootid = np.asarray(sys.body_rootid)
         self.nconmax, self.njmax = _world_sizes(self.mj_model, sys)
         self.template = strip(self._make_data(1))
