@@ -23,3 +23,10 @@ def train_vmapped_runs(trainer, keys, hp):
     """Init len(keys) runs (``hp`` leaves carry the run axis) and call the jitted ``chunk_many`` for
     the whole run: (final state, per-chunk metrics)."""
     return _train(trainer, jax.vmap(trainer.init), trainer.chunk_many, keys, hp)
+
+
+def constructible(backends):
+    """``backends`` less ``warp`` where warp-lang is absent (tests/test_warp.py tests that refusal)."""
+    from jsrl.envs import warp_physics
+
+    return tuple(b for b in backends if b != "warp" or warp_physics.warp_installed())

@@ -16,6 +16,7 @@ import pytest
 
 from jsrl.envs import TASK_TABLE, circle, make_env
 from jsrl.envs import locomotion as loco
+from helpers import constructible
 
 B = 4
 
@@ -43,7 +44,7 @@ def test_registry_row_and_sizes():
     row = next(r for r in TASK_TABLE if r["name"] == "ant_circle")
     spec = circle.SPECS["ant_circle"]
     assert (row["obs_dim"], row["act_dim"], row["threshold"]) == (29, 8, spec.x_limit)
-    for backend in loco.BACKENDS:  # construction only
+    for backend in constructible(loco.BACKENDS):  # construction only
         env = make_env("ant_circle", backend)
         assert (env.observation_size, env.action_size) == (29, 8)
 

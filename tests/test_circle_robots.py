@@ -19,6 +19,7 @@ from mujoco import mjx
 import pytest
 
 from jsrl.envs import TASK_TABLE, circle, make_env, robots
+from helpers import constructible
 
 B = 4
 BACKEND = {"car_circle": "generalized", "drone_circle": "mjx_fast"}
@@ -78,7 +79,7 @@ def test_registry_rows_sizes_and_backends(name):
     row = next(r for r in TASK_TABLE if r["name"] == name)
     assert (row["obs_dim"], row["act_dim"], row["threshold"]) == (*SIZES[name], spec.x_limit)
     assert (spec.obs_size, spec.act_size) == SIZES[name]
-    for backend in spec.backends:  # construction only: no compile
+    for backend in constructible(spec.backends):  # construction only: no compile
         env = make_env(name, backend)
         assert (env.observation_size, env.action_size) == SIZES[name]
     for backend in {"spring", "positional", "generalized", "warp"} - set(spec.backends):

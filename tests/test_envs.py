@@ -22,6 +22,7 @@ import pytest
 
 from jsrl.envs import ENV_NAMES, TASK_TABLE, make_env, terminated
 from jsrl.envs import locomotion as loco
+from helpers import constructible
 
 B = 4
 BACKEND = {name: "generalized" for name in loco.SPECS}
@@ -124,7 +125,7 @@ def test_unknown_name_or_backend_raises_with_choices():
 @pytest.mark.parametrize("name", NAMES)
 def test_sizes_match_registry(name):
     row = next(r for r in TASK_TABLE if r["name"] == name)
-    for backend in loco.BACKENDS:  # construction only: no compile
+    for backend in constructible(loco.BACKENDS):  # construction only: no compile
         env = make_env(name, backend)
         assert (env.observation_size, env.action_size) == (row["obs_dim"], row["act_dim"])
     c = compiled(name)

@@ -55,7 +55,7 @@ def test_a_batch_of_states_selects_and_nests_like_mjx_states():
     """What the training loop does to env states: vmap over runs of vmap over envs, and
     ``jnp.where`` between two batches (auto-reset). Every leaf is per world, so both work, and
     the nested batch steps as the same worlds flattened."""
-    env = make_env("hopper_velocity", "warp")
+    env = make_env("walker_velocity", "warp")
     keys = jax.random.split(jax.random.PRNGKey(1), 4).reshape(2, 2, -1)
     nested = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
     fresh = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys[::-1])
@@ -102,6 +102,7 @@ SMOKE = ["--algo", "sac", "--env", "walker_velocity", "--backend", "warp", "--se
          "--set", "episode_length=25", "--set", "initial_fill=4"]
 
 
+@pytest.mark.slow  # about 4 minutes on the 2-core CPU: Warp on the CPU costs ~25 ms a physics step
 @needs_warp
 def test_sac_trains_on_warp_records_the_backend_and_resumes(tmp_path, capsys):
     """A few hundred sac steps with tiny nets; the run directory names the backend, and a run
