@@ -57,8 +57,8 @@ def test_a_batch_of_states_selects_and_nests_like_mjx_states():
     the nested batch steps as the same worlds flattened."""
     env = make_env("walker_velocity", "warp")
     keys = jax.random.split(jax.random.PRNGKey(1), 4).reshape(2, 2, -1)
-    nested = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
-    fresh = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys[::-1])
+    reset = jax.jit(jax.vmap(jax.vmap(env.reset)))
+    nested, fresh = reset(keys), reset(keys[::-1])
     done = jnp.array([[True, False], [False, True]])
     mixed = jax.tree.map(lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 2)), a, b), fresh, nested)
     np.testing.assert_array_equal(mixed.obs[0, 0], fresh.obs[0, 0])
