@@ -90,7 +90,7 @@ def test_registry_rows_sizes_and_backends(name):
 
 
 def test_backends_are_the_documented_ones():
-    assert circle.SPECS["car_circle"].backends == ("mjx", "mjx_fast", "generalized", "warp")
+    assert circle.SPECS["car_circle"].backends == ("mjx", "mjx_fast", "generalized")
     assert circle.SPECS["drone_circle"].backends == ("mjx", "mjx_fast", "warp")
 
 

@@ -69,7 +69,7 @@ Radius and walls, fields of :class:`CircleSpec`:
 Episodes last ``episode_length`` steps unless a violation ends them first:
 by default 1000 for ant, 500 for car (Safety-Gymnasium's ``num_steps``) and
 300 for drone (Bullet-Safety-Gym's ``SafetyDroneCircle-v0``). Backends: ant every locomotion backend; car
-``mjx``, ``mjx_fast``, ``generalized``, ``warp``; drone ``mjx``, ``mjx_fast``, ``warp``
+``mjx``, ``mjx_fast``, ``generalized``; drone ``mjx``, ``mjx_fast``, ``warp``
 (its thrust is a site actuator, which only MuJoCo's own pipelines simulate).
 """
 

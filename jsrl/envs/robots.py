@@ -194,7 +194,7 @@ SPECS: dict[str, RobotSpec] = {
     s.name: s
     for s in (
         RobotSpec(name="car", asset="car.xml", n_frames=2, ctrl_cost_weight=0.0,
-                  backends=("mjx", "mjx_fast", "generalized", "warp")),
+                  backends=("mjx", "mjx_fast", "generalized")),  # warp: see docs/backends.md
         RobotSpec(name="drone", asset="drone.xml", n_frames=2, ctrl_cost_weight=0.0,
                   backends=("mjx", "mjx_fast", "warp"), min_height=0.1),
     )
