@@ -22,6 +22,7 @@ import pytest
 
 from jsrl.envs import ENV_NAMES, TASK_TABLE, make_env, terminated
 from jsrl.envs import locomotion as loco
+from helpers import constructible
 
 B = 4
 BACKEND = {name: "generalized" for name in loco.SPECS}
@@ -117,14 +118,14 @@ def test_unknown_name_or_backend_raises_with_choices():
         make_env("walker")
     assert all(n in str(err.value) for n in ENV_NAMES)
     with pytest.raises(ValueError, match="generalized") as err:
-        make_env("walker_velocity", backend="warp")
+        make_env("walker_velocity", backend="bullet")
     assert all(b in str(err.value) for b in loco.BACKENDS)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_sizes_match_registry(name):
     row = next(r for r in TASK_TABLE if r["name"] == name)
-    for backend in loco.BACKENDS:  # construction only: no compile
+    for backend in constructible(loco.BACKENDS):  # construction only: no compile
         env = make_env(name, backend)
         assert (env.observation_size, env.action_size) == (row["obs_dim"], row["act_dim"])
     c = compiled(name)
