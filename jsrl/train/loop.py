@@ -140,7 +140,41 @@ def _transition_example(env: SafeEnv, agent: Agent, agent_state, obs):
     }
 
 
+class GroupTrainer(NamedTuple):
+    """Several algorithms' runs on one env in one program (:func:`make_group_train`).
+    ``chunk_many`` takes and returns a tuple of member states (each with its own run axis)
+    and a tuple of their metrics; ``members`` are each member's own :class:`Trainer`."""
+
+    members: tuple  # one Trainer per agent, in order
+    chunk_many: object  # (tuple of TrainState, t0) -> (tuple of TrainState, tuple of metrics)
+    cfg: LoopConfig
+    env: SafeEnv
+
+
 def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
+    """One algorithm's trainer: the group of one member (one code path for both)."""
+    return make_group_train(env, (agent,), cfg).members[0]
+
+
+def _concat(trees):
+    return tmap(lambda *xs: jnp.concatenate(xs, axis=0), *trees)
+
+
+def _split(tree, sizes):
+    """Undo :func:`_concat`: one tree per member, ``sizes[i]`` rows each."""
+    bounds = [sum(sizes[:i]) for i in range(len(sizes) + 1)]
+    return tuple(tmap(lambda x: x[a:b], tree) for a, b in zip(bounds[:-1], bounds[1:]))
+
+
+def _runs(ts) -> int:
+    return jax.tree_util.tree_leaves(ts)[0].shape[0]
+
+
+def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
+    """The training loop of every agent in ``agents`` on ``env``, as one program: each
+    iteration steps every run of every member in ONE batched env step (and one batched reset),
+    while each member acts and updates vmapped over its own runs. A run's keys and per-run
+    shapes are those of the member's program alone."""
     cfg.validate()
     # A physical task (jsrl.envs.kinova.real_arm): its reset moves hardware, and its state lives
     # outside the train state, so it is reset only when needed, and at the start of every chunk.
@@ -148,10 +182,128 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
     if physical and cfg.branchless:
         raise ValueError(f"{env.name or 'this env'} drives hardware: branchless=True would reset it (a move home) "
                          "on every iteration; use the default branching loop")
+    if physical and len(agents) > 1:
+        raise ValueError("a physical env trains one algorithm at a time")
     n = cfg.num_envs
-    spec = Spec(env.observation_size, env.action_size)
     v_reset = jax.vmap(env.reset)
     v_step = jax.vmap(env.step)
+    members = tuple(_member_pieces(env, agent, cfg, v_reset, v_step) for agent in agents)
+    warmup_iters = cfg.warmup_iters
+
+    def fresh_envs(k_reset):
+        return v_reset(jax.random.split(k_reset, n))
+
+    def reset_finished(tss, k_resets):
+        """All members' runs at once: a reset costs about half an MJX step, so it is computed
+        only on iterations where some episode of some run ended (an env that did not end keeps
+        its state, so a run's numbers do not depend on the others). The predicate is
+        unbatched, so this is a real branch, not a select."""
+        def do(tss, k_resets):
+            fresh = _split(jax.vmap(fresh_envs)(_concat(k_resets)), [_runs(k) for k in k_resets])
+            return tuple(jax.vmap(m.apply_reset)(ts, f) for m, ts, f in zip(members, tss, fresh))
+
+        if cfg.branchless:  # apply_reset only replaces finished envs (a select), so no branch is needed
+            return do(tss, k_resets)
+        some_done = jnp.any(jnp.stack([jnp.any(ts.env.done > 0) for ts in tss]))
+        return jax.lax.cond(some_done, do, lambda s, k: s, tss, k_resets)
+
+    def update_all(tss, t):
+        """Every member's ``updates_per_iter`` updates after the warm-up. ``t`` is unbatched:
+        one real branch for the whole group (warm-up skips the updates)."""
+        split = [jax.vmap(jax.random.split)(ts.key) for ts in tss]
+        args = tuple((ts.agent, ts.buffers, k[:, 1]) for ts, k in zip(tss, split))
+
+        def do_update(args):
+            out = []
+            for m, (agent_state, buffers, k) in zip(members, args):
+                s, metrics = jax.vmap(m.update_block)(agent_state, buffers, k)
+                out.append((s, metrics, jnp.ones((_runs(k),))))
+            return tuple(out)
+
+        def skip(args):
+            return tuple((agent_state, jax.vmap(m.zero_update_metrics)(agent_state, buffers, k), jnp.zeros((_runs(k),)))
+                         for m, (agent_state, buffers, k) in zip(members, args))
+
+        if cfg.branchless:
+            new, old = do_update(args), skip(args)
+            out = tmap(lambda a, b: jnp.where(t >= warmup_iters, a, b), new, old)
+        else:
+            out = jax.lax.cond(t >= warmup_iters, do_update, skip, args)
+        tss = tuple(ts._replace(agent=s, key=k[:, 0]) for ts, (s, _, _), k in zip(tss, out, split))
+        return tss, tuple(o[1] for o in out), tuple(o[2] for o in out)
+
+    def iteration(carry, t):
+        tss, sums = carry  # per member; every leaf has a leading run axis
+        acted = [jax.vmap(m.act, in_axes=(0, None))(ts, t) for m, ts in zip(members, tss)]
+        # ONE env step for every run of every member (the per-run numbers are those of a vmap).
+        nxt = _concat([ts.env for ts in tss])
+        nxt = _split(jax.vmap(v_step)(nxt, _concat([a[0] for a in acted])), [_runs(ts) for ts in tss])
+        stored = [jax.vmap(m.store)(ts, nx, a) for m, ts, nx, a in zip(members, tss, nxt, acted)]
+        tss = reset_finished(tuple(s[0] for s in stored), tuple(a[2] for a in acted))
+        tss, metrics, updated = update_all(tss, t)
+        sums = tuple({
+            **{k: s[k] + v for k, v in st[1].items()},
+            "updates": s["updates"] + u,
+            "update_metrics": tmap(jnp.add, s["update_metrics"], m),
+        } for s, st, u, m in zip(sums, stored, updated, metrics))
+        return (tss, sums), None
+
+    def chunk_many(tss, t0):
+        """One chunk of every member's runs (what the CLI jits). A physical env starts the chunk
+        from a reset (see make_train)."""
+        tss = tuple(tss)
+        if physical:
+            tss = tuple(m.restart_episodes(ts) for m, ts in zip(members, tss))
+        sums = tuple(m.zero_sums(ts) for m, ts in zip(members, tss))
+        (tss, sums), _ = jax.lax.scan(iteration, (tss, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll)
+        return tss, tuple(jax.vmap(m.chunk_summary)(ts, s) for m, ts, s in zip(members, tss, sums))
+
+    def member_trainer(i, m):
+        alone = []  # this member's own group of one, built when first used
+
+        def one_chunk_many(ts, t0):
+            """One chunk of this member's runs alone; ``ts`` has a leading run axis."""
+            if len(agents) == 1:
+                tss, metrics = chunk_many((ts,), t0)
+            else:
+                alone.append(alone[0] if alone else make_group_train(env, (agents[i],), cfg))
+                tss, metrics = alone[0].chunk_many((ts,), t0)
+            return tss[0], metrics[0]
+
+        def chunk(ts, t0):
+            """One chunk of ONE run (no run axis)."""
+            ts, metrics = one_chunk_many(tmap(lambda x: x[None], ts), t0)
+            return tmap(lambda x: x[0], ts), tmap(lambda x: x[0], metrics)
+
+        def train(key, hp):
+            def body(ts, c):
+                return chunk(ts, c * cfg.chunk_iters)
+
+            return jax.lax.scan(body, m.init(key, hp), jnp.arange(cfg.num_chunks))
+
+        return Trainer(m.init, chunk, one_chunk_many, m.evaluate, train, cfg, env, agents[i])
+
+    return GroupTrainer(tuple(member_trainer(i, m) for i, m in enumerate(members)), chunk_many, cfg, env)
+
+
+class _Member(NamedTuple):
+    init: object
+    act: object
+    store: object
+    apply_reset: object
+    update_block: object
+    zero_update_metrics: object
+    zero_sums: object
+    chunk_summary: object
+    restart_episodes: object
+    evaluate: object
+
+
+def _member_pieces(env: SafeEnv, agent: Agent, cfg: LoopConfig, v_reset, v_step) -> _Member:
+    """One agent's pure per-run pieces of an iteration (the env step between ``act`` and
+    ``store`` is the group's)."""
+    n = cfg.num_envs
+    spec = Spec(env.observation_size, env.action_size)
     warmup_iters = cfg.warmup_iters
     # D never needs more rows than the run writes (run_steps: whole chunks, so it can exceed
     # total_steps); a smaller ring would overwrite the oldest rows although buffer_size holds them.
@@ -167,7 +319,7 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             main=ring_init(example, main_cap),
             safety=ring_init(example, cfg.safety_buffer_size),
             # the random fill (Alg. 1 line 2), then the first episodes' own initial states; every
-            # later episode's is added at its reset (reset_one): D_0 holds every s_0 the run began
+            # later episode's is added at its reset (apply_reset): D_0 holds every s_0 the run began
             # from, the most recent initial_buffer_size of them once the ring wraps
             initial=ring_add(ring_add(ring_init(example["obs"], cfg.initial_buffer_size), fill), env_state.obs),
         )
@@ -175,8 +327,8 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         stats = EpisodeStats(zeros, zeros, jnp.zeros(()), jnp.zeros(()))
         return TrainState(agent_state, env_state, buffers, stats, key)
 
-    def env_iteration(ts: TrainState, t):
-        """Step one run's envs and store the transitions; resets happen in :func:`reset_finished`."""
+    def act(ts: TrainState, t):
+        """One run's actions: ``(action, (extras, key), k_reset)``; random during the warm-up."""
         key, k_act, k_rand, k_reset = jax.random.split(ts.key, 4)
         obs = ts.env.obs
         policy_action, extras = agent.act(ts.agent, obs, k_act, False)
@@ -187,10 +339,14 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         if "proposed_action" in extras:  # a warm-up step's random action is its own proposal
             proposed = jnp.where(t < warmup_iters, random_action, extras["proposed_action"])
             extras = {**extras, "proposed_action": proposed}
-        nxt = v_step(ts.env, action)
+        return action, (extras, key), k_reset
+
+    def store(ts: TrainState, nxt: State, acted):
+        """Store one run's transitions and episode stats; resets happen in :func:`apply_reset`."""
+        action, (extras, key), _ = acted
         cost = nxt.info["cost"]
         transition = {
-            "obs": obs,
+            "obs": ts.env.obs,
             "action": action,
             "reward": nxt.reward,
             "cost": cost,
@@ -219,25 +375,16 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             ts.stats.episodes + step_stats["episodes"],
             ts.stats.violations + step_stats["violations"],
         )
-        return ts._replace(env=nxt, buffers=buffers, stats=stats, key=key), step_stats, k_reset
+        return ts._replace(env=nxt, buffers=buffers, stats=stats, key=key), step_stats
 
-    def reset_one(ts: TrainState, k_reset):
-        """Replace one run's finished envs by fresh resets; their observations enter D_0."""
-        fresh = v_reset(jax.random.split(k_reset, n))
+    def apply_reset(ts: TrainState, fresh: State):
+        """Replace one run's finished envs by ``fresh`` resets; their observations enter D_0."""
         done = ts.env.done > 0
         env_state = tmap(
             lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b), fresh, ts.env
         )
         initial = ring_add(ts.buffers.initial, fresh.obs, done)
         return ts._replace(env=env_state, buffers=ts.buffers._replace(initial=initial))
-
-    def reset_finished(ts: TrainState, k_reset):
-        """All runs at once (leading run axis): a reset costs about half an MJX step, so it
-        is computed only on iterations where some episode of some run ended. The
-        predicate is unbatched, so this is a real branch, not a select."""
-        if cfg.branchless:  # reset_one only replaces finished envs (a select), so no branch is needed
-            return jax.vmap(reset_one)(ts, k_reset)
-        return jax.lax.cond(jnp.any(ts.env.done > 0), jax.vmap(reset_one), lambda s, k: s, ts, k_reset)
 
     def zero_update_metrics(agent_state, buffers, key):
         """Zeros shaped like :func:`update_block`'s metrics (traced only, never run)."""
@@ -253,40 +400,16 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         agent_state, ms = jax.lax.scan(one, agent_state, jax.random.split(key, cfg.updates_per_iter))
         return agent_state, tmap(lambda x: jnp.mean(x, axis=0), ms)
 
-    def update_one(ts: TrainState, t):
-        key, k_upd = jax.random.split(ts.key)
-
-        def do_update(args):
-            agent_state, buffers, k = args
-            s, m = update_block(agent_state, buffers, k)
-            return s, m, jnp.ones(())
-
-        def skip(args):
-            agent_state, buffers, k = args
-            return agent_state, zero_update_metrics(agent_state, buffers, k), jnp.zeros(())
-
-        if cfg.branchless:
-            new = do_update((ts.agent, ts.buffers, k_upd))
-            old = skip((ts.agent, ts.buffers, k_upd))
-            agent_state, metrics, updated = tmap(lambda a, b: jnp.where(t >= warmup_iters, a, b), new, old)
-            return ts._replace(agent=agent_state, key=key), metrics, updated
-        # t is unbatched: under vmap over runs this stays a branch (warm-up skips the update).
-        agent_state, metrics, updated = jax.lax.cond(
-            t >= warmup_iters, do_update, skip, (ts.agent, ts.buffers, k_upd)
-        )
-        return ts._replace(agent=agent_state, key=key), metrics, updated
-
-    def iteration(carry, t):
-        ts, sums = carry  # every leaf has a leading run axis
-        ts, step_stats, k_reset = jax.vmap(env_iteration, in_axes=(0, None))(ts, t)
-        ts = reset_finished(ts, k_reset)
-        ts, metrics, updated = jax.vmap(update_one, in_axes=(0, None))(ts, t)
-        sums = {
-            **{k: sums[k] + v for k, v in step_stats.items()},
-            "updates": sums["updates"] + updated,
-            "update_metrics": tmap(jnp.add, sums["update_metrics"], metrics),
-        }
-        return (ts, sums), None
+    def zero_sums(ts: TrainState):
+        """A chunk's running sums for a leading run axis, all zero."""
+        one = tmap(lambda x: x[0], ts)
+        m_zero = zero_update_metrics(one.agent, one.buffers, one.key)
+        runs = _runs(ts)
+        zero = jnp.zeros((runs,))
+        sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
+        sums["updates"] = zero
+        sums["update_metrics"] = tmap(lambda x: jnp.broadcast_to(x, (runs,) + x.shape), m_zero)
+        return sums
 
     def chunk_summary(ts: TrainState, sums):
         episodes = sums["episodes"]
@@ -311,29 +434,8 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
         keys = jax.vmap(jax.random.split)(ts.key)
         ts = ts._replace(key=keys[:, 0], env=ts.env.replace(done=jnp.ones_like(ts.env.done)),
                          stats=ts.stats._replace(ret=jnp.zeros_like(ts.stats.ret), length=jnp.zeros_like(ts.stats.length)))
-        return jax.vmap(reset_one)(ts, keys[:, 1])
-
-    def chunk_many(ts: TrainState, t0):
-        """One chunk of every run; ``ts`` has a leading run axis (what the CLI jits). A physical
-        env starts the chunk from a reset (see make_train)."""
-        if physical:
-            ts = restart_episodes(ts)
-        one = tmap(lambda x: x[0], ts)
-        m_zero = zero_update_metrics(one.agent, one.buffers, one.key)
-        runs = jax.tree_util.tree_leaves(ts)[0].shape[0]
-        zero = jnp.zeros((runs,))
-        sums = {k: zero for k in ("episodes", "return_sum", "length_sum", "violations", "cost_steps")}
-        sums["updates"] = zero
-        sums["update_metrics"] = tmap(lambda x: jnp.broadcast_to(x, (runs,) + x.shape), m_zero)
-        (ts, sums), _ = jax.lax.scan(
-            iteration, (ts, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll
-        )
-        return ts, jax.vmap(chunk_summary)(ts, sums)
-
-    def chunk(ts: TrainState, t0):
-        """One chunk of ONE run (no run axis)."""
-        ts, metrics = chunk_many(tmap(lambda x: x[None], ts), t0)
-        return tmap(lambda x: x[0], ts), tmap(lambda x: x[0], metrics)
+        fresh = jax.vmap(lambda k: v_reset(jax.random.split(k, n)))(keys[:, 1])
+        return jax.vmap(apply_reset)(ts, fresh)
 
     def evaluate(ts: TrainState, key):
         """Deterministic-policy return and violation rate over ``eval_episodes`` episodes."""
@@ -363,12 +465,5 @@ def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
             "eval_length": jnp.mean(length),
         }
 
-    def train(key, hp):
-        ts = init(key, hp)
-
-        def body(ts, c):
-            return chunk(ts, c * cfg.chunk_iters)
-
-        return jax.lax.scan(body, ts, jnp.arange(cfg.num_chunks))
-
-    return Trainer(init, chunk, chunk_many, evaluate, train, cfg, env, agent)
+    return _Member(init, act, store, apply_reset, update_block, zero_update_metrics, zero_sums, chunk_summary,
+                   restart_episodes, evaluate)
