@@ -7,7 +7,8 @@ events, ``checkpoints/`` (orbax) and ``summary.json``.
 
 Progress and messages go to stderr. stdout gets one line, the run directory, once the run is
 complete (exit 0), so ``d=$(python -m jsrl.run ...)`` is a script's handle on the result.
-Bad input prints one ``error:`` line on stderr and exits with status 2.
+Bad input prints one ``error:`` line on stderr and exits with status 2. ``--algo a,b,...``
+trains a group in one program (:mod:`jsrl.train.group`): ``--out`` is then the group's directory.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ def make_parser(prog: str = "python -m jsrl.run") -> argparse.ArgumentParser:
         "(see config.json of any run); --sweep only hyperparameters (no recompile).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algo", help="algorithm (see below)")
+    p.add_argument("--algo", help="algorithm (see below); a,b,...: a group, all trained in one program, "
+                   "one run directory each under --out (--set/--sweep ALGO:KEY=... for one of them)")
     p.add_argument("--env", help="task (see below)")
     p.add_argument("--seeds", type=_positive_int, help="number of seeds (vmapped; default 1)")
     p.add_argument("--steps", type=_positive_int, help="env steps per seed (LoopConfig.total_steps)")
@@ -79,13 +81,20 @@ def make_parser(prog: str = "python -m jsrl.run") -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace):
-    """The RunConfig of a new run from parsed arguments; ConfigError on bad input."""
+    """The RunConfig of a new run from parsed arguments (a list of them, one per member, for a
+    group ``--algo a,b``); ConfigError on bad input."""
     if not args.algo or not args.env:
         raise ConfigError("--algo and --env are required (or --resume DIR)")
     from jsrl.envs import ENV_NAMES
 
-    return build_config(
-        args.algo, args.env, args.seeds or 1, args.set, args.sweep, env_names=ENV_NAMES,
+    build = build_config
+    algo = args.algo
+    if "," in args.algo:
+        from jsrl.train.group import build_group_configs, parse_algos
+
+        build, algo = build_group_configs, parse_algos(args.algo)
+    return build(
+        algo, args.env, args.seeds or 1, args.set, args.sweep, env_names=ENV_NAMES,
         total_steps=args.steps, num_envs=args.num_envs, backend=args.backend,
         arm=args.arm, arm_ip=args.ip, arm_command=args.command, arm_tool_offset=args.tool_offset,
     )
@@ -138,6 +147,12 @@ def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int
                 raise ConfigError(f"--resume continues the run as DIR/config.json defines it; "
                                   f"drop {', '.join(ignored)} (only --devices, --distributed and an arm's --ip "
                                   "combine with it)")
+            from jsrl.train import group
+
+            if group.is_group_dir(args.resume):
+                if args.ip:
+                    raise ConfigError(f"--ip: {args.resume} is a group of algorithms, never trained on an arm")
+                return group.run_group(group.load_group(args.resume), args.resume, resume=True, devices=args.devices)
             cfg = runner.load_run_config(args.resume)
             if args.ip:  # the arm's address may change between sessions; config.json keeps the first
                 if cfg.options.arm != "kortex":
@@ -145,8 +160,12 @@ def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int
                 cfg = dataclasses.replace(cfg, options=dataclasses.replace(cfg.options, arm_ip=args.ip))
             return runner.run(cfg, run_dir=args.resume, resume=True, devices=args.devices)
         cfg = config_from_args(args)
-        for line in warnings_for(cfg):
+        for line in warnings_for(cfg[0] if isinstance(cfg, list) else cfg):
             sys.stderr.write(f"warning: {line}\n")
+        if isinstance(cfg, list):  # --algo a,b,...: one program for the group (jsrl.train.group)
+            from jsrl.train.group import run_group
+
+            return run_group(cfg, group_dir=args.out, devices=args.devices)
         return runner.run(cfg, run_dir=args.out, devices=args.devices)
     except ConfigError as e:
         sys.stderr.write(f"error: {e}\n")

@@ -18,16 +18,18 @@ from jsrl.train import checkpoint as ckpt
 from jsrl.train import hparam_migration
 
 
-def restore(ckpt_dir: str, run_dir: str, template, hp: dict, algo: str, stream, what: str = "--resume"):
+def restore(ckpt_dir: str, run_dir: str, template, hp: dict, algo: str, stream, what: str = "--resume",
+            step: int | None = None):
     """``ckpt.restore`` of the latest checkpoint, with the hyperparameter leaves it predates
     added at the values that reproduce what ``algo`` did before they existed
     (``hparam_migration.ADDED_LEAVES``; ``hp``: this run's values, one per run). Which leaves the
     checkpoint holds is its meta ``hparam_keys``; a checkpoint older than that record holds
     config.json's hparams (a resume never rewrites config.json). A checkpoint that cannot be
     read or does not fit is a :class:`ConfigError`; one that cannot be read names the one kept
-    before it, if any (one that does not fit: the one before it would not fit either)."""
+    before it, if any (one that does not fit: the one before it would not fit either). ``step``:
+    that checkpoint instead of the latest (a group's members resume from the step all of them hold)."""
     try:
-        return _restore_latest(ckpt_dir, run_dir, template, hp, algo, stream, what)
+        return _restore_latest(ckpt_dir, run_dir, template, hp, algo, stream, what, step)
     except ckpt.CheckpointError as e:
         unreadable = isinstance(e, ckpt.CheckpointUnreadable)
         before = [s for s in ckpt.listed_steps(ckpt_dir) if s < e.step] if unreadable else []
@@ -52,8 +54,9 @@ def written_by_with_this_one(recorded, stream) -> list:
     return history
 
 
-def _restore_latest(ckpt_dir: str, run_dir: str, template, hp: dict, algo: str, stream, what: str):
-    step, meta = ckpt.read_meta(ckpt_dir)  # the arrays below come from this same step
+def _restore_latest(ckpt_dir: str, run_dir: str, template, hp: dict, algo: str, stream, what: str,
+                    step: int | None = None):
+    step, meta = ckpt.read_meta(ckpt_dir, step)  # the arrays below come from this same step
     held = meta.get("hparam_keys")
     if held is None:
         with open(os.path.join(run_dir, "config.json")) as f:
