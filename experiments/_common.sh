@@ -3,6 +3,9 @@
 #                         an unfinished one is resumed from its checkpoint, or moved aside to
 #                         DIR.unfinished.<time> and retrained when it has none. RUN_PREFIX
 #                         (words, e.g. "timeout -s TERM 490") is put before each training command.
+#   run_group DIR "A B ..." ARGS...  train the algorithms as one program (jsrl.run --algo A,B,...)
+#                         into DIR/<algo>/ each, unless every DIR/<algo> holds a finished run; an
+#                         unfinished group is resumed or moved aside as run_one does.
 #   finish OUT_ROOT LAYOUT... DIRS...  write OUT_ROOT/table.md (+ table.json) and one PNG per layout.
 set -euo pipefail
 
@@ -16,7 +19,7 @@ run_one() {
     echo "== $dir: finished run found, skipping"
     return 0
   fi
-  if [[ -d "$dir/checkpoints" ]]; then
+  if [[ -d "$dir/checkpoints" || -f "$dir/group.json" ]]; then
     echo "== $dir: resuming"
     $RUN_PREFIX "$PYTHON" -m jsrl.run --resume "$dir" || rc=$?
     [[ $rc == 0 ]] && return 0
@@ -29,6 +32,18 @@ run_one() {
   fi
   echo "== $dir: $*"
   $RUN_PREFIX "$PYTHON" -m jsrl.run "$@" --out "$dir"
+}
+
+run_group() {
+  local dir=$1 algos=($2) a finished=1
+  shift 2
+  if [[ ${#algos[@]} == 1 ]]; then run_one "$dir/${algos[0]}" --algo "${algos[0]}" "$@"; return; fi
+  for a in "${algos[@]}"; do [[ -f "$dir/$a/summary.json" ]] || finished=0; done
+  if [[ $finished == 1 ]]; then
+    echo "== $dir: finished runs of ${algos[*]} found, skipping"
+    return 0
+  fi
+  run_one "$dir" --algo "$(IFS=,; echo "${algos[*]}")" "$@"
 }
 
 # finish OUT_ROOT "layout1 layout2" DIR...

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Chapter 3: Meta SAC-Lag vs. the Lagrangian/RCPO baselines (Fig. 3.3, Table 3.3)
-# on walker_velocity and hopper_velocity.
+# on walker_velocity and hopper_velocity, each task's algorithms in one program.
 #   STEPS (300000) env steps per seed, SEEDS (5), OUT_ROOT (runs/experiments/meta_sac_lag);
 #   further arguments go to every `python -m jsrl.run` (e.g. --set num_envs=8 --devices 1).
 source "$(dirname "$0")/_common.sh"
@@ -11,11 +11,8 @@ TASKS=${TASKS:-"walker_velocity hopper_velocity"}
 ALGOS="sac_lag rcpo_sac rcpo_meta_sac meta_sac_lag meta_sac_lag_nl"
 
 dirs=()
-for env in $TASKS; do
-  for algo in $ALGOS; do
-    dir="$OUT_ROOT/$env/$algo"
-    run_one "$dir" --algo "$algo" --env "$env" --seeds "$SEEDS" --steps "$STEPS" "$@"
-    dirs+=("$dir")
-  done
+for env in $TASKS; do  # one program per task: its algorithms as a group, OUT_ROOT/<task>/<algo>/ each
+  run_group "$OUT_ROOT/$env" "$ALGOS" --env "$env" --seeds "$SEEDS" --steps "$STEPS" "$@"
+  for algo in $ALGOS; do dirs+=("$OUT_ROOT/$env/$algo"); done
 done
 finish "$OUT_ROOT" "fig3_3" "${dirs[@]}"

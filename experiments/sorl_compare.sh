@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Chapter 4, §4.3.4-4.3.5: SORL and ASORL vs. SAC+C and SACv2-Lag on walker_velocity
 # and hopper_velocity (return / failure-rate rows of Fig. 4.3, λ and Δ traces of
-# Fig. 4.5, and a Table 3.3-style summary).
+# Fig. 4.5, and a Table 3.3-style summary); each task's algorithms in one program.
 #   STEPS (300000), SEEDS (5), OUT_ROOT (runs/experiments/sorl_compare),
 #   SORL_DELTA (unset: jsrl's default Δ for sorl; the thesis tunes it per task), ALGOS;
 #   further arguments go to every `python -m jsrl.run`.
@@ -12,14 +12,13 @@ OUT_ROOT=${OUT_ROOT:-runs/experiments/sorl_compare}
 TASKS=${TASKS:-"walker_velocity hopper_velocity"}
 ALGOS=${ALGOS:-"sorl asorl sac_c sac_lag"}  # all of Fig. 4.3: add "sqrl rrl_mf rspo rcpo"
 
+extra=()  # sorl's Δ alone (asorl has a delta too); "sorl:" scopes it to that member of the group
+if [[ " $ALGOS " == *" sorl "* && -n ${SORL_DELTA:-} ]]; then
+  if [[ $ALGOS == sorl ]]; then extra=(--set "delta=$SORL_DELTA"); else extra=(--set "sorl:delta=$SORL_DELTA"); fi
+fi
 dirs=()
-for env in $TASKS; do
-  for algo in $ALGOS; do
-    extra=()
-    if [[ $algo == sorl && -n ${SORL_DELTA:-} ]]; then extra=(--set "delta=$SORL_DELTA"); fi
-    dir="$OUT_ROOT/$env/$algo"
-    run_one "$dir" --algo "$algo" --env "$env" --seeds "$SEEDS" --steps "$STEPS" ${extra[@]+"${extra[@]}"} "$@"
-    dirs+=("$dir")
-  done
+for env in $TASKS; do  # one program per task: its algorithms as a group, OUT_ROOT/<task>/<algo>/ each
+  run_group "$OUT_ROOT/$env" "$ALGOS" --env "$env" --seeds "$SEEDS" --steps "$STEPS" ${extra[@]+"${extra[@]}"} "$@"
+  for algo in $ALGOS; do dirs+=("$OUT_ROOT/$env/$algo"); done
 done
 finish "$OUT_ROOT" "fig4_3 fig4_5 fig4_2 fig3_3" "${dirs[@]}"
