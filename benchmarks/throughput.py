@@ -9,7 +9,9 @@ from the first step (no warm-up: every iteration is a full env step + update),
 and reports steady-state env steps/s per seed and in total. ``--brax-sac``
 also trains Brax's own SAC (brax.training.agents.sac) on the same task, with
 the same batch size, networks (hidden widths), envs per seed and gradient
-updates per step, one seed, and reports its own ``training/sps``.
+updates per step, one seed, and reports its own ``training/sps``. ``--group`` times
+``--algo``'s algorithms as one group program (``jsrl.run --algo a,b,...``) against each
+algorithm's own program, one after another (their ms per iteration summed; ``speedup``).
 """
 
 from __future__ import annotations
@@ -29,38 +31,81 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', '')}"
 
 
+def _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets):
+    return [f"hidden={','.join(map(str, hidden))}", f"batch_size={batch}", f"updates_per_iter={updates}",
+            f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}", *sets]
+
+
+def _time_chunks(chunk_many, state, loop):
+    """(compile_s, ms per iteration, env steps per run timed) of a jitted chunk program: compiled
+    once (timed), run once untimed (allocations, autotuning), then over the remaining chunks."""
+    chunk = jax.jit(chunk_many, donate_argnums=0)
+    t = time.time()
+    compiled = chunk.lower(state, 0).compile()
+    compile_s = time.time() - t
+    state, m = compiled(state, 0)
+    jax.block_until_ready(m)
+    n_chunks = max(1, loop.num_chunks - 1)
+    t = time.time()
+    for c in range(1, n_chunks + 1):
+        state, m = compiled(state, c * loop.chunk_iters)
+    jax.block_until_ready(m)
+    wall = time.time() - t
+    return compile_s, 1000 * wall / (n_chunks * loop.chunk_iters), n_chunks * loop.chunk_steps
+
+
 def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
     from jsrl.config import build_config
     from jsrl.train.runner import build_trainer
 
-    cfg = build_config(
-        algo, env_name, seeds,
-        [f"hidden={','.join(map(str, hidden))}", f"batch_size={batch}", f"updates_per_iter={updates}",
-         f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}", *sets],
-        total_steps=steps, num_envs=num_envs, backend=backend,
-    )
+    cfg = build_config(algo, env_name, seeds, _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets),
+                       total_steps=steps, num_envs=num_envs, backend=backend)
     trainer, _, hp, keys = build_trainer(cfg)
     state = jax.jit(jax.vmap(trainer.init))(keys, hp)
-    chunk = jax.jit(trainer.chunk_many, donate_argnums=0)
-    t = time.time()
-    compiled = chunk.lower(state, 0).compile()
-    compile_s = time.time() - t
-    state, m = compiled(state, 0)  # first run (allocations, autotuning) not timed
-    jax.block_until_ready(m)
-    n_chunks = max(1, cfg.loop.num_chunks - 1)
-    t = time.time()
-    for c in range(1, n_chunks + 1):
-        state, m = compiled(state, c * cfg.loop.chunk_iters)
-    jax.block_until_ready(m)
-    wall = time.time() - t
-    per_seed = n_chunks * cfg.loop.chunk_steps / wall
-    iters = n_chunks * cfg.loop.chunk_iters
+    compile_s, ms, timed = _time_chunks(trainer.chunk_many, state, cfg.loop)
+    per_seed = 1000 * cfg.loop.num_envs / ms
     return {
         "impl": "jsrl", "algo": algo, "env": env_name, "backend": backend, "seeds": seeds,
         "num_envs": num_envs, "updates_per_iter": updates, "hidden": list(hidden), "batch": batch,
         "compile_s": round(compile_s, 2), "steps_per_s_per_seed": round(per_seed, 1),
-        "steps_per_s_total": round(per_seed * seeds, 1), "ms_per_iter": round(1000 * wall / iters, 3),
-        "timed_env_steps_per_seed": n_chunks * cfg.loop.chunk_steps,
+        "steps_per_s_total": round(per_seed * seeds, 1), "ms_per_iter": round(ms, 3),
+        "timed_env_steps_per_seed": timed,
+    }
+
+
+def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
+    """The algorithms as one group program (``jsrl.run --algo a,b,...``) against each alone, one
+    after another: the separate programs' ms per iteration are summed (a card time-slices
+    processes), and ``speedup`` is that sum over the group's."""
+    from jsrl.agents.base import Spec
+    from jsrl.config import ALGOS
+    from jsrl.train.group import build_group_configs
+    from jsrl.train.loop import make_group_train
+    from jsrl.train.runner import batched_hparams, build_env, run_table
+
+    cfgs = build_group_configs(list(algos), env_name, seeds,
+                               _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets), [],
+                               total_steps=steps, num_envs=num_envs, backend=backend)
+    env = build_env(env_name, backend, cfgs[0].options.episode_length)
+    agents = [ALGOS[c.algo][0](c.net, Spec(env.observation_size, env.action_size)) for c in cfgs]
+    group = make_group_train(env, agents, cfgs[0].loop)
+    states = []
+    for c, trainer in zip(cfgs, group.members):
+        runs = run_table(c)
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+        states.append(jax.jit(jax.vmap(trainer.init))(keys, batched_hparams(c, runs)))
+    compile_s, ms, timed = _time_chunks(group.chunk_many, tuple(states), cfgs[0].loop)
+    alone = [time_jsrl(a, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets)
+             for a in algos]
+    summed = sum(r["ms_per_iter"] for r in alone)
+    runs = sum(len(run_table(c)) for c in cfgs)
+    return {
+        "impl": "jsrl_group", "algos": list(algos), "env": env_name, "backend": backend, "seeds": seeds,
+        "runs": runs, "num_envs": num_envs, "updates_per_iter": updates, "hidden": list(hidden), "batch": batch,
+        "compile_s": round(compile_s, 2), "ms_per_iter": round(ms, 3),
+        "steps_per_s_total": round(1000 * num_envs * runs / ms, 1), "timed_env_steps_per_seed": timed,
+        "separate_ms_per_iter_sum": round(summed, 3), "separate_compile_s_sum": round(sum(r["compile_s"] for r in alone), 2),
+        "speedup": round(summed / ms, 3), "separate": alone,
     }
 
 
@@ -111,6 +156,8 @@ def main(argv=None):
     p.add_argument("--updates", type=int, default=1, help="gradient updates per iteration")
     p.add_argument("--hidden", default="256,256,256")
     p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--group", action="store_true",
+                   help="time --algo's algorithms as one group program against each alone (summed)")
     p.add_argument("--brax-sac", action="store_true", help="also time Brax's SAC at the same settings")
     p.add_argument("--set", action="append", default=[], help="extra jsrl setting key=value (e.g. unroll=4)")
     p.add_argument("--out", help="write results as JSON here")
@@ -119,7 +166,13 @@ def main(argv=None):
     results = {"device": device_name(), "host": platform.node(), "jax": jax.__version__, "results": []}
     print(f"# device {results['device']} jax {jax.__version__}", flush=True)
     for backend in a.backend.split(","):
-        for algo in a.algo.split(","):
+        for seeds in (int(s) for s in a.seeds.split(",")) if a.group else ():
+            r = time_group(a.algo.split(","), a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
+                           min(a.chunk_steps, a.steps), a.set)
+            r["sets"] = a.set
+            results["results"].append(r)
+            print(json.dumps(r), flush=True)
+        for algo in a.algo.split(",") if not a.group else ():
             for seeds in (int(s) for s in a.seeds.split(",")):
                 r = time_jsrl(algo, a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
                               min(a.chunk_steps, a.steps), a.set)
