@@ -49,17 +49,17 @@ def _same(a, b):
 
 
 def test_a_group_program_reproduces_each_members_program_bit_for_bit():
-    """sac_lag (2 runs) and sac (3 runs) in one program, two chunks (warm-up, then updates;
-    episodes end and reset): every metric and every leaf of each member's state (agent, envs,
+    """sac_lag (2 runs) and sac (3 runs) in one program, two chunks (the warm-up ends in the
+    first; episodes end and reset): every metric and every leaf of each member's state (agent, envs,
     buffers, keys) equals that member's own program's."""
     from jsrl.agents.base import Spec
     from jsrl.config import ALGOS, build_config
     from jsrl.train.loop import make_group_train
     from jsrl.train.runner import batched_hparams, build_env, run_table
 
-    sets = ["hidden=16", "batch_size=8", "warmup_steps=40", "chunk_steps=50", "episode_length=30",
+    sets = ["hidden=16", "batch_size=8", "warmup_steps=70", "chunk_steps=50", "episode_length=30",
             "buffer_size=200", "safety_buffer_size=100", "initial_buffer_size=100", "initial_fill=4"]
-    cfgs = [build_config(a, "point_hazard", seeds, sets, total_steps=100) for a, seeds in (("sac_lag", 2), ("sac", 3))]
+    cfgs = [build_config(a, "point_hazard", seeds, sets, total_steps=150) for a, seeds in (("sac_lag", 2), ("sac", 3))]
     env = build_env("point_hazard", "mjx", 30)
     agents = [ALGOS[c.algo][0](c.net, Spec(env.observation_size, env.action_size)) for c in cfgs]
     group = make_group_train(env, agents, cfgs[0].loop)
@@ -68,10 +68,13 @@ def test_a_group_program_reproduces_each_members_program_bit_for_bit():
         runs = run_table(c)
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
         states.append(jax.vmap(trainer.init)(keys, batched_hparams(c, runs)))
-    grouped, alone = tuple(states), list(states)
     chunk_group = jax.jit(group.chunk_many)
     chunk_alone = [jax.jit(t.chunk_many) for t in group.members]
-    for c in range(2):
+    # sac a chunk ahead: its episodes end 20 iterations out of step with sac_lag's, so the group
+    # must reset one member's runs on iterations where the other's did not end
+    states[1], _ = chunk_alone[1](states[1], 0)
+    grouped, alone = tuple(states), list(states)
+    for c in (1, 2):
         grouped, metrics = chunk_group(grouped, c * cfgs[0].loop.chunk_iters)
         for i in range(2):
             alone[i], m = chunk_alone[i](alone[i], c * cfgs[0].loop.chunk_iters)
