@@ -73,10 +73,12 @@ def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, up
     }
 
 
-def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
+def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=(),
+               separate=True):
     """The algorithms as one group program (``jsrl.run --algo a,b,...``) against each alone, one
     after another: the separate programs' ms per iteration are summed (a card time-slices
-    processes), and ``speedup`` is that sum over the group's."""
+    processes), and ``speedup`` is that sum over the group's; ``separate`` False: the group alone
+    (time the members with the plain mode in another call, at the same settings)."""
     from jsrl.agents.base import Spec
     from jsrl.config import ALGOS
     from jsrl.train.group import build_group_configs
@@ -96,16 +98,16 @@ def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, 
         states.append(jax.jit(jax.vmap(trainer.init))(keys, batched_hparams(c, runs)))
     compile_s, ms, timed = _time_chunks(group.chunk_many, tuple(states), cfgs[0].loop)
     alone = [time_jsrl(a, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets)
-             for a in algos]
-    summed = sum(r["ms_per_iter"] for r in alone)
+             for a in algos] if separate else []
+    summed = sum(r["ms_per_iter"] for r in alone) or float("nan")
     runs = sum(len(run_table(c)) for c in cfgs)
     return {
         "impl": "jsrl_group", "algos": list(algos), "env": env_name, "backend": backend, "seeds": seeds,
         "runs": runs, "num_envs": num_envs, "updates_per_iter": updates, "hidden": list(hidden), "batch": batch,
         "compile_s": round(compile_s, 2), "ms_per_iter": round(ms, 3),
         "steps_per_s_total": round(1000 * num_envs * runs / ms, 1), "timed_env_steps_per_seed": timed,
-        "separate_ms_per_iter_sum": round(summed, 3), "separate_compile_s_sum": round(sum(r["compile_s"] for r in alone), 2),
-        "speedup": round(summed / ms, 3), "separate": alone,
+        "separate_ms_per_iter_sum": round(summed, 3) if alone else None, "separate_compile_s_sum": round(sum(r["compile_s"] for r in alone), 2),
+        "speedup": round(summed / ms, 3) if alone else None, "separate": alone,
     }
 
 
@@ -158,6 +160,7 @@ def main(argv=None):
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--group", action="store_true",
                    help="time --algo's algorithms as one group program against each alone (summed)")
+    p.add_argument("--group-only", action="store_true", help="with --group: skip timing each algorithm alone")
     p.add_argument("--brax-sac", action="store_true", help="also time Brax's SAC at the same settings")
     p.add_argument("--set", action="append", default=[], help="extra jsrl setting key=value (e.g. unroll=4)")
     p.add_argument("--out", help="write results as JSON here")
@@ -168,7 +171,7 @@ def main(argv=None):
     for backend in a.backend.split(","):
         for seeds in (int(s) for s in a.seeds.split(",")) if a.group else ():
             r = time_group(a.algo.split(","), a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
-                           min(a.chunk_steps, a.steps), a.set)
+                           min(a.chunk_steps, a.steps), a.set, separate=not a.group_only)
             r["sets"] = a.set
             results["results"].append(r)
             print(json.dumps(r), flush=True)
