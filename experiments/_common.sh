@@ -46,10 +46,12 @@ run_group() {
   run_one "$dir" --algo "$(IFS=,; echo "${algos[*]}")" "$@"
 }
 
-# finish OUT_ROOT "layout1 layout2" DIR...
+# finish OUT_ROOT "layout1 layout2" DIR...  (SKIP_FINISH=1: train only, e.g. on a GPU machine
+# without matplotlib; run the same script again elsewhere to draw them from the finished runs)
 finish() {
   local root=$1 layouts=$2
   shift 2
+  if [[ -n ${SKIP_FINISH:-} ]]; then echo "== SKIP_FINISH: no table or figures"; return 0; fi
   "$PYTHON" -m jsrl.table "$@" --out "$root/table.md"
   for layout in $layouts; do
     "$PYTHON" -m jsrl.plot "$@" --layout "$layout" --out "$root/$layout.png"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Chapter 4, §4.3.4-4.3.5: SORL and ASORL vs. SAC+C and SACv2-Lag on walker_velocity
-# and hopper_velocity (return / failure-rate rows of Fig. 4.3, λ and Δ traces of
+# Chapter 4, §4.3.4-4.3.5: SORL and ASORL vs. Fig. 4.3's six baselines on its seven tasks, with the
+# practical variants (return / failure-rate rows of Fig. 4.3, λ and Δ traces of
 # Fig. 4.5, and a Table 3.3-style summary); each task's algorithms in one program.
 #   STEPS (300000), SEEDS (5), OUT_ROOT (runs/experiments/sorl_compare),
 #   SORL_DELTA (unset: jsrl's default Δ for sorl; the thesis tunes it per task), ALGOS;
@@ -9,8 +9,8 @@ source "$(dirname "$0")/_common.sh"
 STEPS=${STEPS:-300000}
 SEEDS=${SEEDS:-5}
 OUT_ROOT=${OUT_ROOT:-runs/experiments/sorl_compare}
-TASKS=${TASKS:-"walker_velocity hopper_velocity"}
-ALGOS=${ALGOS:-"sorl asorl sac_c sac_lag"}  # all of Fig. 4.3: add "sqrl rrl_mf rspo rcpo"
+TASKS=${TASKS:-"cheetah_noflip ant_velocity hopper_velocity walker_velocity ant_circle drone_circle egg_manipulate"}
+ALGOS=${ALGOS:-"sorl asorl sac_c sac_lag sqrl rrl_mf rspo rcpo sorl_practical asorl_practical sac_lag_practical"}
 
 extra=()  # sorl's Δ alone (asorl has a delta too); "sorl:" scopes it to that member of the group
 if [[ " $ALGOS " == *" sorl "* && -n ${SORL_DELTA:-} ]]; then
