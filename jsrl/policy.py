@@ -60,19 +60,31 @@ def load_policy(run_dir: str, run: int = 0, stream=None) -> Policy:
     """The policy of run ``run`` (its index in the run table: summary.json's ``runs``) at the
     latest checkpoint of ``run_dir``; ``stream`` gets the restore's messages (default stderr).
     Raises :class:`~jsrl.config.ConfigError` for a directory that is not a resumable run."""
+    return _load(run_dir, [run], stream)[0]
+
+
+def load_policies(run_dir: str, stream=None) -> list[Policy]:
+    """Every run's policy of ``run_dir`` (in run-table order) from one restore; they share one
+    jitted ``act``, so a function of it compiles once for all of them."""
+    return _load(run_dir, None, stream)
+
+
+def _load(run_dir: str, which, stream) -> list[Policy]:
     from jsrl.train import runner
 
     cfg = runner.load_run_config(run_dir, "run directory")  # config.json and a complete checkpoint, or ConfigError
     trainer, runs, hp, keys = runner.build_trainer(cfg, connect=False)  # a run trained on the arm: without it
     runner.close_env(trainer.env)
-    if not 0 <= int(run) < len(runs):
-        raise ConfigError(f"{run_dir} holds runs 0-{len(runs) - 1}, not run {run}")
+    which = range(len(runs)) if which is None else which
+    for run in which:
+        if not 0 <= int(run) < len(runs):
+            raise ConfigError(f"{run_dir} holds runs 0-{len(runs) - 1}, not run {run}")
     template = jax.eval_shape(jax.vmap(trainer.init), keys, hp)
     ckpt_dir = os.path.join(run_dir, "checkpoints")
     state, meta, _ = runner.restore(ckpt_dir, run_dir, template, hp, cfg.algo,
                                      sys.stderr if stream is None else stream, "run directory")
-    state = jax.tree_util.tree_map(lambda x: jnp.asarray(x[int(run)]), state.agent)
     agent = trainer.agent
     act = jax.jit(lambda s, o, k, det: agent.act(s, o[None], k, det)[0][0], static_argnums=3)
-    return Policy(cfg.algo, cfg.env, dict(runs[int(run)]), int(meta["env_steps"]), state,
-                  trainer.env.observation_size, trainer.env.action_size, act)
+    row = lambda r: jax.tree_util.tree_map(lambda x: jnp.asarray(x[int(r)]), state.agent)  # noqa: E731
+    return [Policy(cfg.algo, cfg.env, dict(runs[int(r)]), int(meta["env_steps"]), row(r),
+                   trainer.env.observation_size, trainer.env.action_size, act) for r in which]

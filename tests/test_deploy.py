@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import subprocess
@@ -14,6 +15,7 @@ import pytest
 
 from jsrl import deploy
 from jsrl.envs import pour_coffee as pc
+from jsrl.envs import pour_metrics
 from jsrl.envs.kinova import gen3
 from jsrl.policy import load_policy
 
@@ -115,3 +117,64 @@ def test_a_ctrl_c_stops_the_arm_and_reports_what_ran(pour_run):
     assert "interrupted: the arm was stopped" in err and "Traceback" not in err
     report = json.loads(out)
     assert report["interrupted"] and len(report["episodes"]) >= 2
+
+
+def test_pour_eval_reports_fig_3_4s_measures_for_every_run(pour_run, tmp_path, capsys):
+    """jsrl.pour_eval on the deploy fixture's run (2 seeds): one line per run, a JSON line whose
+    arm episode is jsrl.deploy's own (same return and violation) and whose twin episode is
+    pour_metrics' measures of the twin stepped by hand from reset key 0, a table and a figure."""
+    from jsrl import pour_eval
+
+    table, figure = tmp_path / "fig.md", tmp_path / "fig.png"
+    code = pour_eval.main([str(pour_run), "--episodes", "1", "--episode-length", "8", "--arm", "simulated",
+                           "--table", str(table), "--figure", str(figure)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    (res,) = json.loads(out)["results"]
+    assert (res["algo"], res["env"], res["episode_length"], len(res["runs"])) == ("sac", "pour_coffee_real", 8, 2)
+    assert err.count("(seed ") == 2 and "twin: success" in err and "arm: success" in err
+    assert deploy.main([str(pour_run), "--run", "1", "--episodes", "1", "--episode-length", "8"]) == 0
+    (dep,) = json.loads(capsys.readouterr().out)["episodes"]
+    arm = res["runs"][1]["arm"]
+    assert arm["episodes"] == 1 and arm["return"] == pytest.approx(dep["return"], rel=1e-6)
+    assert arm["violation"] == float(dep["violation"])
+    # The twin's first episode of run 1, stepped by hand from reset key 0.
+    policy, twin = load_policy(str(pour_run), 1), pc.PourCoffeeTask("pour_coffee_real")
+    state, step = twin.reset(jax.random.PRNGKey(0)), jax.jit(twin.step)
+    pos, d, phi, costs, rewards = [np.asarray(state.info["cup_pos"])], [], [], [], []
+    for _ in range(8):
+        state = step(state, jnp.asarray(policy.act(np.asarray(state.obs))))
+        pos.append(np.asarray(state.info["cup_pos"]))
+        d.append(float(state.info["distance"]))
+        phi.append(float(state.obs[5]))
+        costs.append(float(state.info["cost"]))
+        rewards.append(float(state.reward))
+        if costs[-1] > 0:
+            break
+    want = pour_metrics.episode_measures(np.stack(pos), d, phi, costs, rewards)
+    got = res["runs"][1]["twin"]  # the mean over one episode: that episode's measures
+    assert got["episodes"] == 1 and got["success"] == float(want["success"])
+    assert got["violation"] == float(want["violation"])
+    for k in ("jerk", "acceleration", "return"):
+        assert got[k] == pytest.approx(want[k], rel=1e-4, abs=1e-4)
+    assert got["acceleration"] > 0
+    rows = table.read_text().splitlines()
+    assert len(rows) == 3 and rows[2].startswith("| pour_coffee_real | sac | 2 |") and "arm success" in rows[0]
+    assert figure.stat().st_size > 1000
+
+
+def test_pour_eval_refuses_bad_input_with_one_line(pour_run, tmp_path, capsys):
+    from jsrl import pour_eval
+
+    other = tmp_path / "walker"
+    shutil.copytree(pour_run, other)
+    cfg = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps({**cfg, "env": "point_hazard"}))
+    for argv, fragment in [([str(other)], "trained point_hazard; jsrl.pour_eval evaluates Pour Coffee runs"),
+                           ([str(pour_run), "--episodes", "0"], "must be positive"),
+                           ([str(pour_run), "--arm", "kortex"], "invalid choice"),
+                           ([str(tmp_path / "nothing")], "no such directory")]:
+        with pytest.raises(SystemExit) if "invalid" in fragment else contextlib.nullcontext():
+            assert pour_eval.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:") and fragment in err[0], (argv, err)
