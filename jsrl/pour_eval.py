@@ -203,6 +203,7 @@ def bar_figure(results: list[dict], path: str) -> None:
                    yerr=[r["std"][w][m] for r in results], label=w, capsize=2)
         ax.set_xticks(x, labels, fontsize=7, rotation=45, ha="right")
         ax.set_title(title)
+    axes[2].set_ylim(0.0, 1.05)
     axes[0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
