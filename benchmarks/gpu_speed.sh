@@ -2,8 +2,8 @@
 # One device-tool call of issue 26's speed measurements, in order of importance, each step bounded
 # by what is left of TOTAL_S (default 400); JSON per step under $OUT, the log in $OUT/speed_log.txt.
 # Usage (device tool, carry .whl and one .warp part): bash benchmarks/gpu_speed.sh PHASE [TOTAL_S]
-#   PHASE 1: sac_lag 8 seeds on mjx_fast and mjx (thesis setting); the 8-algorithm x 5-seed hopper
-#            group as one program; sac_lag alone on hopper (5 seeds) for the per-program cost.
+#   PHASE 1: sac_lag 8 seeds on mjx_fast (thesis setting); the 8-algorithm x 5-seed hopper group as
+#            one program; sac_lag alone on hopper (5 seeds) for the per-program cost; sac_lag on mjx.
 #   PHASE 2: needs warp-lang (benchmarks/warp_parts.sh): raw env step and sac_lag 8 seeds on warp.
 # CPU rehearsal: DRY_RUN=1 OUT=/tmp/o SMALL=1 bash benchmarks/gpu_speed.sh 1 600
 set -u
@@ -28,12 +28,14 @@ step() {  # step NOMINAL_S NAME ARGS... : one measurement for at most NOMINAL_S,
 }
 case $phase in
   1)
-    step 150 a_sac_lag8 benchmarks/throughput.py --algo sac_lag --env walker_velocity --seeds 8 \
-      --backend mjx_fast,mjx --steps $S --chunk-steps $C $tiny --out $OUT/a_sac_lag8.json
-    step 200 b_group_hopper benchmarks/throughput.py --group --group-only --algo $FIG43 --env $E --seeds 5 \
+    step 100 a_sac_lag8 benchmarks/throughput.py --algo sac_lag --env walker_velocity --seeds 8 \
+      --backend mjx_fast --steps $S --chunk-steps $C $tiny --out $OUT/a_sac_lag8.json
+    step 300 b_group_hopper benchmarks/throughput.py --group --group-only --algo $FIG43 --env $E --seeds 5 \
       --backend mjx_fast --steps $S --chunk-steps $C $tiny --out $OUT/b_group_hopper.json
     step 90 b_single_sac_lag benchmarks/throughput.py --algo sac_lag --env $E --seeds 5 \
       --backend mjx_fast --steps $S --chunk-steps $C $tiny --out $OUT/b_single_sac_lag.json
+    step 100 a_sac_lag8_mjx benchmarks/throughput.py --algo sac_lag --env walker_velocity --seeds 8 \
+      --backend mjx --steps $((S / 2)) --chunk-steps $((C / 2)) $tiny --out $OUT/a_sac_lag8_mjx.json
     ;;
   2)
     step 120 warp_env_step benchmarks/env_step.py --env walker_velocity --backend warp,mjx_fast \
