@@ -20,8 +20,8 @@ else
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache} JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0
-# A fresh machine starts with an empty cache, and compiling costs ~130 s of a call when ten
-# processes compile at once. gpu_evidence.sh returns the cache as $OUT/jax_cache.tar.gz; put that
+# A fresh machine starts with an empty cache, and a group program compiles for ~130 s. A call
+# may return the cache (tar czf $OUT/jax_cache.tar.gz -C $JAX_COMPILATION_CACHE_DIR .); put that
 # file at .jax_cache/cache.tar.gz and carry ".jax_cache" to start the next machine with it (its
 # entries are keyed by card, jax version, program and the cache directory's own path, so a cache
 # from another card, or unpacked elsewhere than JAX_COMPILATION_CACHE_DIR was, only misses). A

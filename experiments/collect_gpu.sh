@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Unpack a gpu_call.sh (gpu_evidence.sh) call's runs.tar.gz into DEST and draw its tables and figures.
+# Unpack a device call's runs.tar.gz into DEST and draw its tables and figures.
 #   bash experiments/collect_gpu.sh FILES_AT DEST [RUN_DIR...]
 # FILES_AT: the folder the device tool copied $OUT to (runs.tar.gz, gpu.txt, evidence_log.txt).
 # RUN_DIR...: earlier run directories to draw and tabulate with these (e.g. another call's runs).
-# Runs are found as DEST/ENV/ALGO/run (gpu_call.sh) or DEST/NAME/run (older calls); every task
+# Runs are found as DEST/ENV/ALGO/run or DEST/NAME/run; every task
 # is a column of the figures, and each run's algorithm and task come from its config.json.
 # table.md, fig3_3 and fig4_5 hold registered algorithms only (--algorithms-only): a SORL Δ
 # sweep adds its configured-Δ seeds there as "sorl" (walker's SORL is its Δ = 50 slice), and all
