@@ -10,6 +10,7 @@
 set -euo pipefail
 
 PYTHON=${PYTHON:-python}
+SCRIPT_ARGS=("$@")  # the sourcing script's arguments, for OUT_ROOT/command.txt
 RUN_PREFIX=${RUN_PREFIX:-}
 
 run_one() {
@@ -52,7 +53,21 @@ finish() {
   local root=$1 layouts=$2
   shift 2
   if [[ -n ${SKIP_FINISH:-} ]]; then echo "== SKIP_FINISH: no table or figures"; return 0; fi
-  "$PYTHON" -m jsrl.table "$@" --out "$root/table.md"
+  "$PYTHON" -m jsrl.table "$@" --out "$root/table.md" --beside-thesis
+  # the result folder's own record: the command that made it and the settings it ran with
+  local k settings=()
+  for k in STEPS SEEDS TASKS ALGOS SORL_DELTA DELTAS EPISODES; do
+    if [[ -n ${!k:-} ]]; then settings+=("$k=${!k}"); fi
+  done
+  printf '%q ' ${settings[@]+"${settings[@]}"} bash "$0" ${SCRIPT_ARGS[@]+"${SCRIPT_ARGS[@]}"} > "$root/command.txt"
+  echo >> "$root/command.txt"
+  "$PYTHON" - "$root/config.json" ${settings[@]+"${settings[@]}"} -- "$@" <<'PYEOF'
+import json, sys
+args = sys.argv[2:]
+cut = args.index("--")
+json.dump({"settings": dict(a.split("=", 1) for a in args[:cut]), "run_dirs": args[cut + 1:]},
+          open(sys.argv[1], "w"), indent=2)
+PYEOF
   for layout in $layouts; do
     "$PYTHON" -m jsrl.plot "$@" --layout "$layout" --out "$root/$layout.png"
   done

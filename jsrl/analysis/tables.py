@@ -463,6 +463,8 @@ def main(argv=None, prog: str = "python -m jsrl.table") -> int:
     p.add_argument("--json", help="JSON file (default: --out with .json, none without --out)")
     p.add_argument("--last-k", type=int, default=DEFAULT_LAST_K, help="chunks in the J_c window")
     p.add_argument("--algorithms-only", action="store_true", help=ALGORITHMS_ONLY_HELP)
+    p.add_argument("--beside-thesis", action="store_true",
+                   help="append the rows Table 3.3 reports, jsrl's numbers beside the thesis's")
     a = p.parse_args(argv)
     try:
         table = build_table(a.run_dirs, a.last_k, a.algorithms_only)
@@ -470,6 +472,10 @@ def main(argv=None, prog: str = "python -m jsrl.table") -> int:
         sys.stderr.write(f"error: {e}\n")
         return 2
     md = to_markdown(table)
+    if a.beside_thesis:
+        from jsrl.analysis.thesis_numbers import beside_thesis
+
+        md += beside_thesis(table)
     json_path = a.json or (os.path.splitext(a.out)[0] + ".json" if a.out else None)
     if json_path:
         with open(json_path, "w") as f:
