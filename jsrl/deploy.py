@@ -24,18 +24,13 @@ import sys
 
 import numpy as np
 
+from jsrl.argparsing import OneLineParser
 from jsrl.config import ARM_COMMANDS, ARMS, ConfigError, check_arm_flags
 from jsrl.envs.pour_coffee import SETTINGS
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        sys.stderr.write(f"error: {message} (see --help)\n")
-        sys.exit(2)
-
-
 def _parser(prog: str) -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=prog, description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory of a Pour Coffee task (python -m jsrl.run --out)")
     p.add_argument("--run", type=int, default=0, help="which run of the directory (summary.json's runs; default 0)")
     p.add_argument("--arm", choices=ARMS, default="simulated", help="simulated (a dry run, default) or kortex")

@@ -16,17 +16,12 @@ import json
 import sys
 import types
 
+from jsrl.argparsing import OneLineParser
 from jsrl.config import ALGOS, ConfigError
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        sys.stderr.write(f"error: {message} (see --help)\n")
-        sys.exit(2)
-
-
 def _parser(prog: str) -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=prog, description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (python -m jsrl.run --out)")
     p.add_argument("--env", required=True, help="the task to evaluate on (e.g. walker_velocity_mujoco)")
     p.add_argument("--backend", default=None, help="its backend (default: the task's own: mjx, or mujoco for *_mujoco)")

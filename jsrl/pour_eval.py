@@ -18,6 +18,7 @@ import sys
 
 import numpy as np
 
+from jsrl.argparsing import OneLineParser
 from jsrl.config import ConfigError
 from jsrl.envs import pour_metrics as pm
 from jsrl.envs.pour_coffee import SETTINGS
@@ -27,14 +28,8 @@ MEASURES = ("success", "jerk", "acceleration", "violation", "return")
 FORMATS = {"success": ".2f", "jerk": ".3g", "acceleration": ".3g", "violation": ".2f", "return": ".1f"}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        sys.stderr.write(f"error: {message} (see --help)\n")
-        sys.exit(2)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m jsrl.pour_eval", description=__doc__.split("\n\n")[1],
+    p = OneLineParser(prog="python -m jsrl.pour_eval", description=__doc__.split("\n\n")[1],
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories of Pour Coffee tasks")
     p.add_argument("--episodes", type=int, default=10, help="twin episodes per run (default 10)")

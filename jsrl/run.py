@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import sys
 
+from jsrl.argparsing import OneLineParser
 from jsrl.config import ALGOS, ARM_COMMANDS, ARMS, ConfigError, build_config
 
 
@@ -27,12 +28,6 @@ def _env_help() -> str:
     for t in TASK_TABLE:
         lines.append(f"  {t['name']:<20} violation: {t['violation']}")
     return "\n".join(lines)
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        sys.stderr.write(f"error: {message} (see --help)\n")
-        sys.exit(2)
 
 
 def _positive_int(text: str) -> int:
@@ -47,7 +42,7 @@ def _positive_int(text: str) -> int:
 
 def make_parser(prog: str = "python -m jsrl.run") -> argparse.ArgumentParser:
     algos = "\n".join(f"  {k:<20} {v[1]}" for k, v in sorted(ALGOS.items()))
-    p = _Parser(
+    p = OneLineParser(
         prog=prog,
         description="Train safe-RL agents end to end in JAX (seeds are vmapped in one compiled program).",
         epilog=f"algorithms:\n{algos}\n\n{_env_help()}\n\n"

@@ -2,6 +2,8 @@
 
 import jax
 
+from jsrl.run import main as run_main
+
 
 def _train(trainer, init, chunk, *init_args):
     """Jit ``init`` and ``chunk`` and run every chunk of the run: (final state, per-chunk metrics)."""
@@ -30,3 +32,13 @@ def constructible(backends):
     from jsrl.envs import warp_physics
 
     return tuple(b for b in backends if b != "warp" or warp_physics.warp_installed())
+
+
+def run_cli(capsys, argv):
+    """(exit code, stderr lines, stdout) of ``python -m jsrl.run ARGV``, in this process."""
+    try:
+        code = run_main(argv)
+    except SystemExit as e:
+        code = e.code
+    captured = capsys.readouterr()
+    return code, captured.err.strip().splitlines(), captured.out

@@ -12,6 +12,7 @@ import pytest
 
 from jsrl import config
 from jsrl.run import main
+from helpers import run_cli as _run
 
 # One small point_hazard configuration shared by every run here (one compile, cached).
 SMALL = ["--env", "point_hazard", "--algo", "sac_lag", "--seeds", "2", "--steps", "4000",
@@ -21,14 +22,6 @@ SMALL = ["--env", "point_hazard", "--algo", "sac_lag", "--seeds", "2", "--steps"
          "--set", "safety_buffer_size=500", "--set", "initial_buffer_size=500"]
 
 
-def _run(capsys, argv):
-    """(exit code, stderr lines, stdout) of ``python -m jsrl.run ARGV``, in this process."""
-    try:
-        code = main(argv)
-    except SystemExit as e:
-        code = e.code
-    captured = capsys.readouterr()
-    return code, captured.err.strip().splitlines(), captured.out
 
 
 def _err(capsys, argv):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from jsrl.run import main
+from helpers import run_cli as _run
 
 ARGS = ["--env", "point_hazard", "--seeds", "2", "--steps", "300",
         "--set", "hidden=16", "--set", "batch_size=8", "--set", "warmup_steps=100", "--set", "chunk_steps=50",
@@ -24,13 +25,6 @@ WALL_CLOCK = {"chunk_steps_per_s"}
 SUMMARY_TIMES = {"wall_s", "first_chunk_s_incl_compile"}
 
 
-def _run(capsys, argv):
-    try:
-        code = main(argv)
-    except SystemExit as e:
-        code = e.code
-    captured = capsys.readouterr()
-    return code, captured.err.strip().splitlines(), captured.out
 
 
 def _rows(run_dir):
