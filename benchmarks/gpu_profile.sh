@@ -21,7 +21,7 @@ step() {
   echo "== $name $(date +%T) (at most ${left}s)" | tee -a $OUT/profile_log.txt
   env $vars timeout "$left" $P "$@" --out $OUT/parts_$name.json 2>&1 | log
 }
-# 2026-12-15's call measured the first row only (sac_lag, mjx: env 13.9 of 15.8 ms); what it
+# An earlier call measured the first row only (sac_lag, mjx: env 13.9 of 15.8 ms); what it
 # left owed comes first. The compilation cache (device_setup.sh) lets later steps reuse earlier
 # compiles, so a compile_s after the first of its program is a cache hit.
 step 70 mjx_fast "" --algo sac_lag --backend mjx_fast

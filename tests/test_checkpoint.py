@@ -69,7 +69,7 @@ def test_a_state_that_differs_is_refused_with_the_paths_of_the_arrays_that_diffe
 
 
 def test_a_checkpoint_without_a_manifest_refuses_another_dtype_too(tmp_path, monkeypatch):
-    """One written before manifests (2026-12-17) has no recorded dtypes but orbax's own metadata:
+    """One written before manifests (an older jsrl) has no recorded dtypes but orbax's own metadata:
     a float leaf restored into an int template is refused by its path, not cast, and the same
     template with the stored dtypes still restores."""
     monkeypatch.setattr(checkpoint, "MANIFEST", "no_manifest_then")
@@ -140,7 +140,7 @@ def test_an_array_added_since_restores_as_zero_only_when_it_is_listed(tmp_path, 
     with pytest.raises(checkpoint.CheckpointError, match=r"not in the checkpoint: \['agent'\]\.extra\['other'\]"):
         checkpoint.restore(path, other, zero_fill=fill)
 
-    # A checkpoint written before manifests (2026-12-17): matched by flattened index.
+    # A checkpoint written before manifests: matched by flattened index.
     monkeypatch.setattr(checkpoint, "MANIFEST", "no_manifest_then")
     bare = _saved(tmp_path / "bare", old)
     monkeypatch.undo()

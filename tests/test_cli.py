@@ -287,7 +287,7 @@ def test_the_jsrl_that_wrote_a_run_is_recorded_and_a_resume_by_another_says_so(f
     assert resumed([now, other]) == ([now, other, now], resumed([other])[1])
     history, said = resumed(None)
     assert history == [None, now] and said.startswith("the checkpoint predates the record of the jsrl that wrote it; ")
-    assert resumed(other)[0] == [other, now]  # the lone dict of commits dbd29c6-fc26ddf
+    assert resumed(other)[0] == [other, now]  # the lone dict an older jsrl wrote
 
 
 def test_exact_resume_after_sigkill(full_run, tmp_path):

@@ -114,7 +114,7 @@ def test_normal_forces_match_mujoco(task, resting):
     forces ``efc_force[efc_address : efc_address + 2(dim − 1)]`` (one row if dim = 1), read
     here from the MjData that ``mjx.get_data`` builds (MuJoCo's row layout, after it drops
     MJX's inactive rows). It is summed in NumPy, with the rows' bounds checked, rather than by
-    calling ``mj_contactForce``: in one CI run (2026-12-16, two pytest-xdist processes) that
+    calling ``mj_contactForce``: in one CI run (two pytest-xdist processes) that
     call returned −2.5e180 for one of the three contacts, an out-of-range or uninitialised read
     that 300 repeats in one process did not reproduce. (The Python binding of
     ``mju_decodePyramid`` is no substitute: it takes dim from ``mu``'s size, so a condim-3

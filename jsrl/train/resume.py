@@ -40,7 +40,7 @@ def restore(ckpt_dir: str, run_dir: str, template, hp: dict, algo: str, stream, 
 
 def written_by_with_this_one(recorded, stream) -> list:
     """The checkpoint's list of the jsrl versions that wrote the run (``None`` for a checkpoint
-    that predates the record; a lone dict as commits dbd29c6-fc26ddf wrote it) with this one
+    that predates the record; a lone dict as an older jsrl wrote it) with this one
     appended when it differs from the last; then one line says so, since the run's numbers come
     from two versions of the code. Two sets of uncommitted changes at one commit are not told
     apart (each records only that there were some)."""
