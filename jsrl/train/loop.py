@@ -123,7 +123,18 @@ class Trainer(NamedTuple):
     cfg: LoopConfig
     env: SafeEnv  # what it was built from, so tools can time or probe the parts alone
     agent: Agent
+    blocks: object = None  # ChunkBlocks of chunk_many (None: the chunk runs only whole)
 
+
+class ChunkBlocks(NamedTuple):
+    """``chunk_many`` in pieces, so the host can run a chunk as several shorter programs:
+    ``end(*block(*start(ts), t0, iters))`` over blocks that tile the chunk's iterations gives
+    ``chunk_many(ts, t0)`` bit for bit (the running sums are carried between blocks, and the
+    chunk's summary row is computed once, at its end). ``iters`` is static."""
+
+    start: object  # ts -> (ts, sums): a physical env's restart and the chunk's zero sums
+    block: object  # (ts, sums, t0, iters) -> (ts, sums): iterations t0 .. t0 + iters - 1
+    end: object  # (ts, sums) -> metrics: the chunk's summary row
 
 def _transition_example(env: SafeEnv, agent: Agent, agent_state, obs):
     action, extras = agent.act(agent_state, obs[None], jax.random.PRNGKey(0), False)
@@ -150,6 +161,7 @@ class GroupTrainer(NamedTuple):
     chunk_many: object  # (tuple of TrainState, t0) -> (tuple of TrainState, tuple of metrics)
     cfg: LoopConfig
     env: SafeEnv
+    blocks: object = None  # ChunkBlocks of chunk_many (on tuples of member states)
 
 
 def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
@@ -251,15 +263,28 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
         } for s, st, u, m in zip(sums, stored, updated, metrics))
         return (tss, sums), None
 
-    def chunk_many(tss, t0):
-        """One chunk of every member's runs (what the CLI jits). A physical env starts the chunk
-        from a reset (see make_train)."""
+    def chunk_start(tss):
+        """A chunk's first step: a physical env starts it from a reset (see make_group_train);
+        every member's running sums start at zero."""
         tss = tuple(tss)
         if physical:
             tss = tuple(m.restart_episodes(ts) for m, ts in zip(members, tss))
-        sums = tuple(m.zero_sums(ts) for m, ts in zip(members, tss))
-        (tss, sums), _ = jax.lax.scan(iteration, (tss, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll)
-        return tss, tuple(jax.vmap(m.chunk_summary)(ts, s) for m, ts, s in zip(members, tss, sums))
+        return tss, tuple(m.zero_sums(ts) for m, ts in zip(members, tss))
+
+    def chunk_block(tss, sums, t0, iters):
+        """Iterations ``t0 .. t0 + iters - 1`` of a chunk, its running sums carried."""
+        (tss, sums), _ = jax.lax.scan(iteration, (tuple(tss), tuple(sums)), t0 + jnp.arange(iters), unroll=cfg.unroll)
+        return tss, sums
+
+    def chunk_end(tss, sums):
+        return tuple(jax.vmap(m.chunk_summary)(ts, s) for m, ts, s in zip(members, tss, sums))
+
+    def chunk_many(tss, t0):
+        """One chunk of every member's runs (what the CLI jits)."""
+        tss, sums = chunk_block(*chunk_start(tss), t0, cfg.chunk_iters)
+        return tss, chunk_end(tss, sums)
+
+    group_blocks = ChunkBlocks(chunk_start, chunk_block, chunk_end)
 
     def member_trainer(i, m):
         alone = []  # this member's own group of one, built when first used
@@ -284,9 +309,16 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
 
             return jax.lax.scan(body, m.init(key, hp), jnp.arange(cfg.num_chunks))
 
-        return Trainer(m.init, chunk, one_chunk_many, m.evaluate, train, cfg, env, agents[i])
+        blocks = None
+        if len(agents) == 1:  # the group's pieces on a tuple of one state
+            first = lambda pair: (pair[0][0], pair[1][0])  # noqa: E731
+            blocks = ChunkBlocks(lambda ts: first(chunk_start((ts,))),
+                                 lambda ts, sums, t0, iters: first(chunk_block((ts,), (sums,), t0, iters)),
+                                 lambda ts, sums: chunk_end((ts,), (sums,))[0])
+        return Trainer(m.init, chunk, one_chunk_many, m.evaluate, train, cfg, env, agents[i], blocks)
 
-    return GroupTrainer(tuple(member_trainer(i, m) for i, m in enumerate(members)), chunk_many, cfg, env)
+    return GroupTrainer(tuple(member_trainer(i, m) for i, m in enumerate(members)), chunk_many, cfg, env,
+                        group_blocks)
 
 
 class _Member(NamedTuple):
