@@ -98,3 +98,55 @@ def test_a_chunk_stopped_mid_way_continues_to_the_same_result(setup, runner):
     assert pos == CFG.chunk_iters
     _leaves_equal(ts, ref)
     _leaves_equal(runner.end(ts, sums), ref_m)
+
+
+RUN = ["--env", "point_hazard", "--algo", "sac_lag", "--seeds", "2", "--steps", "400",
+       "--set", "hidden=8", "--set", "batch_size=8", "--set", "warmup_steps=100", "--set", "chunk_steps=200",
+       "--set", "episode_length=20", "--set", "eval_episodes=1", "--set", "initial_fill=4",
+       "--set", "safety_buffer_size=200", "--set", "initial_buffer_size=200", "--set", "checkpoint_every=200"]
+
+
+def _rows(run_dir):
+    import json
+
+    return [{k: v for k, v in json.loads(line).items() if k != "chunk_steps_per_s"}
+            for line in open(run_dir / "metrics.jsonl")]
+
+
+@pytest.mark.slow
+def test_sigterm_mid_chunk_checkpoints_and_resumes_bit_exactly(tmp_path, monkeypatch, capsys):
+    """A SIGTERM between two blocks of chunk 1 writes a mid-chunk checkpoint (no metrics row for the
+    chunk yet); --resume continues from it to the rows and summary of a run never stopped."""
+    import os
+    import signal
+
+    from jsrl.run import main
+    from jsrl.train import runner
+
+    monkeypatch.setenv("JSRL_BLOCK_SECONDS", "inf")  # whole chunks
+    assert main(RUN + ["--out", str(tmp_path / "ref")]) == 0
+    monkeypatch.setenv("JSRL_BLOCK_SECONDS", "0")  # the shortest blocks: 1 iteration
+    reporter, after = runner._block_reporter, []
+
+    def sigterm_at_250_steps(progress, loop, c):
+        report = reporter(progress, loop, c)
+
+        def wrapped(pos, iters, what):
+            report(pos, iters, what)
+            if iters is None and c * loop.chunk_iters + pos == 250 and not after:
+                after.append(pos)
+                os.kill(os.getpid(), signal.SIGTERM)
+        return wrapped
+
+    monkeypatch.setattr(runner, "_block_reporter", sigterm_at_250_steps)
+    stopped = tmp_path / "stopped"
+    capsys.readouterr()
+    assert main(RUN + ["--out", str(stopped)]) == 130
+    err = capsys.readouterr().err
+    assert "stopped: checkpoint at 250 env steps (mid-chunk" in err, err
+    assert (stopped / blocks.PARTIAL_DIR / "250").is_dir()
+    assert {r["env_steps"] for r in _rows(stopped)} == {200}
+    assert main(["--resume", str(stopped)]) == 0
+    assert "resuming mid-chunk at 250 env steps" in capsys.readouterr().err
+    assert _rows(stopped) == _rows(tmp_path / "ref")
+    assert not (stopped / blocks.PARTIAL_DIR).exists()  # dropped once the chunk's checkpoint was written

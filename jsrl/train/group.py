@@ -24,6 +24,7 @@ import numpy as np
 from jsrl import provenance
 from jsrl.agents.base import Spec
 from jsrl.config import ALGOS, ConfigError, RunConfig, build_config, dump, settable_keys
+from jsrl.train import blocks as chunk_blocks
 from jsrl.train import checkpoint as ckpt
 from jsrl.train import hosts, sharding
 from jsrl.train import runner as single
@@ -147,7 +148,28 @@ def run_group(cfgs: list[RunConfig], group_dir: str | None = None, resume: bool 
                              json.dumps({"env": env_name, "members": [c.algo for c in cfgs]}, indent=2))
         except OSError as e:
             raise ConfigError(f"cannot write the group directory {group_dir}: {e.strerror or e}") from None
-    return _train_group(group, members, placement, group_dir, resume, stream, result)
+    try:
+        return _train_group(group, members, placement, group_dir, resume, stream, result)
+    except KeyboardInterrupt:  # during the first compile, before the chunk loop's handler
+        stream.write(f"\ninterrupted before training began; {_drop_if_only_configs(group_dir, cfgs, resume)}\n")
+        return single.EXIT_INTERRUPTED
+
+
+def _drop_if_only_configs(group_dir: str, cfgs, resume: bool) -> str:
+    """A new group directory that holds only its group.json and the members' config.json is removed."""
+    try:
+        members = [c.algo for c in cfgs]
+        if (not resume and sorted(os.listdir(group_dir)) == sorted(members + [GROUP_FILE])
+                and all(os.listdir(os.path.join(group_dir, a)) == ["config.json"] for a in members)):
+            for a in members:
+                os.remove(os.path.join(group_dir, a, "config.json"))
+                os.rmdir(os.path.join(group_dir, a))
+            os.remove(os.path.join(group_dir, GROUP_FILE))
+            os.rmdir(group_dir)
+            return f"removed {group_dir}, which held only its configs"
+    except OSError:
+        pass
+    return f"continue from the last checkpoints, if any, with --resume {group_dir}"
 
 
 def _restore_all(members, stream) -> tuple[list, int, list]:
@@ -172,34 +194,50 @@ def _restore_all(members, stream) -> tuple[list, int, list]:
 def _train_group(group, members, placement, group_dir, resume, stream, result) -> int:
     loop, options = group.cfg, members[0].cfg.options
     batched = placement.batched
-    chunk_all = jax.jit(group.chunk_many, donate_argnums=0, out_shardings=(batched, placement.replicated))
     eval_alls = [jax.jit(jax.vmap(m.trainer.evaluate), out_shardings=placement.replicated) for m in members]
+    blocker = chunk_blocks.BlockRunner(group.blocks, loop.chunk_iters, loop.warmup_iters, batched,
+                                       placement.replicated)
     writers = [MetricsWriter(m.run_dir, m.runs) for m in members]
     t_compile = time.time()
     start_chunk = 0
     histories = [[provenance.version_info()] for _ in members]
+    n_runs = sum(len(m.runs) for m in members)
+    label = f"{members[0].cfg.env}/{','.join(m.cfg.algo for m in members)} x{n_runs}"
+    midchunk = None
     if resume:
         states, start_chunk, histories = _restore_all(members, stream)
         states = tuple(placement.put(s) for s in states)
         for w in writers:
             w.truncate_after(start_chunk * loop.chunk_steps)
         print(f"resumed the group from its checkpoints at {start_chunk * loop.chunk_steps:,} env steps", file=stream)
+        midchunk = _read_midchunks(group, members, start_chunk, placement, stream)
     else:
+        Progress(label, 1, 0, stream).note("compiling…")
         states = tuple(jax.jit(jax.vmap(m.trainer.init), out_shardings=batched)(placement.put(m.keys),
                                                                                  placement.put(m.hp))
                        for m in members)
     for m in members:  # steps past the resumed one: written from the same state and keys before
         m.held = {s for s in ckpt.listed_steps(m.ckpt_dir) if s > start_chunk * loop.chunk_steps} if resume else set()
     checkpointers = [ckpt.Checkpointer(m.ckpt_dir) for m in members]
-    n_runs = sum(len(m.runs) for m in members)
-    label = f"{members[0].cfg.env}/{','.join(m.cfg.algo for m in members)} x{n_runs}"
-    progress = Progress(label, loop.run_steps, start_chunk * loop.chunk_steps, stream)
-    stop = single._GracefulStop(stream)
+    progress = Progress(label, loop.run_steps, start_chunk * loop.chunk_steps, stream,
+                        warmup_steps=loop.warmup_iters * loop.num_envs)
+    stop = single._GracefulStop(stream, single._GracefulStop.FINISH_BLOCK)
     compile_s, status, c = None, 0, start_chunk
     try:
         for c in range(start_chunk, loop.num_chunks):
             t_chunk = time.time()
-            new_states, metrics = chunk_all(states, c * loop.chunk_iters)
+            if midchunk is not None:
+                (tss, sums), pos = midchunk
+                midchunk = None
+            else:
+                (tss, sums), pos = blocker.start(states), 0
+            tss, sums, pos = blocker.run(tss, sums, c * loop.chunk_iters, pos,
+                                         on_block=single._block_reporter(progress, loop, c),
+                                         should_stop=lambda: stop.requested)
+            if pos < loop.chunk_iters:  # stopped at a block boundary: every member's chunk so far
+                status = _save_midchunks(members, tss, sums, c, pos, loop, histories, group_dir, stream)
+                break
+            new_states, metrics = tss, blocker.end(tss, sums)
             metrics = [jax.device_get(x) for x in metrics]
             if compile_s is None:
                 compile_s = time.time() - t_compile
@@ -230,7 +268,7 @@ def _train_group(group, members, placement, group_dir, resume, stream, result) -
             merged = {k: np.concatenate([np.asarray(x[k]) for x in metrics]) for k in ("episode_return", "violation_rate")}
             merged_eval = None if evals[0] is None else {
                 k: np.concatenate([np.asarray(e[k]) for e in evals]) for k in ("eval_return", "eval_violation_rate")}
-            progress.update(steps, merged, merged_eval)
+            progress.update(steps, merged, merged_eval, timed=False)
             for m, x, e in zip(members, metrics, evals):
                 m.last_train, m.last_eval = x, (e if e is not None else m.last_eval)
             if final or stop.requested or single._crossed(prev, steps, options.checkpoint_every):
@@ -245,6 +283,8 @@ def _train_group(group, members, placement, group_dir, resume, stream, result) -
                                  f"{type(e).__name__}: {e}\n")
                     status = single.EXIT_CHECKPOINT
                     break
+                for m in members:
+                    chunk_blocks.drop_midchunk(m.run_dir)
             if stop.requested and not final:
                 stream.write(f"\nstopped: checkpoints at {steps:,} env steps; continue with --resume {group_dir}\n")
                 status = single.EXIT_INTERRUPTED
@@ -267,6 +307,39 @@ def _train_group(group, members, placement, group_dir, resume, stream, result) -
         stream.write(f"group directory: {group_dir}\n")
         print(group_dir, file=result, flush=True)
     return status
+
+
+def _meta(m: _Member, chunks_done: int, steps: int, history: list) -> dict:
+    return {"chunk": chunks_done, "env_steps": steps, "runs": len(m.runs), "padded_runs": len(m.runs),
+            "hparam_keys": sorted(m.hp), "written_by": history}
+
+
+def _save_midchunks(members, tss, sums, c, pos, loop, histories, group_dir, stream) -> int:
+    """A stop at a block boundary: each member's chunk so far (jsrl.train.blocks)."""
+    steps = c * loop.chunk_steps + pos * loop.num_envs
+    try:
+        for m, ts, s, h in zip(members, tss, sums, histories):
+            chunk_blocks.save_midchunk(m.run_dir, steps, ts, s, {**_meta(m, c, steps, h), "iters_done": pos})
+    except Exception as e:
+        stream.write(f"\nerror: could not write the mid-chunk checkpoints at {steps:,} env steps in {group_dir}: "
+                     f"{type(e).__name__}: {e}; continue from the last checkpoints with --resume {group_dir}\n")
+        return single.EXIT_CHECKPOINT
+    stream.write(f"\nstopped: checkpoints at {steps:,} env steps (mid-chunk); continue with --resume {group_dir}\n")
+    return single.EXIT_INTERRUPTED
+
+
+def _read_midchunks(group, members, start_chunk, placement, stream):
+    """Every member's mid-chunk checkpoint of the chunk after ``start_chunk`` chunks, at one position;
+    else None (the chunk restarts from its checkpoints)."""
+    templates = tuple(jax.eval_shape(jax.vmap(m.trainer.init), m.keys, m.hp) for m in members)
+    sums_templates = jax.eval_shape(lambda ts: group.blocks.start(ts)[1], templates)
+    found = [chunk_blocks.read_midchunk(m.run_dir, start_chunk, t, st, sorted(m.hp), stream)
+             for m, t, st in zip(members, templates, sums_templates)]
+    if any(f is None for f in found) or len({f[1] for f in found}) != 1:
+        return None
+    tss = tuple(placement.put(f[0][0]) for f in found)
+    sums = tuple(placement.put(f[0][1]) for f in found)
+    return (tss, sums), found[0][1]
 
 
 def _write_summary(m: _Member, written_by: list, wall_s: float, compile_s, total: int, stream) -> None:

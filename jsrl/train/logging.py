@@ -149,49 +149,124 @@ def _fmt_time(seconds: float) -> str:
     return f"{s // 3600:02d}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
+def _fmt_hours(seconds: float) -> str:
+    h, m = int(seconds // 3600), int(seconds % 3600 // 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min"
+
+
 def _mean(values) -> float:
     arr = np.asarray(values, dtype=float)
     arr = arr[np.isfinite(arr)]
     return float(arr.mean()) if arr.size else float("nan")
 
 
-class Progress:
-    """One live status line (carriage-return updated on a terminal, one line per chunk otherwise)."""
+HINT_AFTER_S = 3600.0  # an ETA past this prints the hint line once
+HINT = ("hint: at this speed the run takes {eta} on this device; fewer seeds (--seeds), --backend mjx_fast, "
+        "smaller nets (--set hidden=64,64) or a GPU make it shorter")
 
-    def __init__(self, label: str, total_steps: int, start_steps: int = 0, stream=None):
+
+def fmt_metric(x, spec: str) -> str:
+    """``x`` formatted by ``spec``; "—" for a metric not logged (NaN, absent)."""
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return "—"
+    return format(x, spec) if math.isfinite(x) else "—"
+
+
+class Progress:
+    """One live status line (carriage-return updated on a terminal, one line per chunk or block otherwise).
+
+    The ETA counts the random warm-up and the update phase at their own measured speeds (steps/s
+    of blocks or chunks that ran only warm-up iterations, and of those that ran updates); until an
+    update ran, it says so. ``warmup_steps``: env steps of random actions per run."""
+
+    def __init__(self, label: str, total_steps: int, start_steps: int = 0, stream=None, warmup_steps: int = 0):
         self.label = label
         self.total = total_steps
         self.start_steps = start_steps
+        self.warmup_steps = warmup_steps
         self.t0 = time.time()
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty()
+        self.rate = {"warmup": None, "update": None}  # env steps per second per run, latest measured
+        self._hinted = False
+        self._noted = set()
 
-    def update(self, env_steps: int, metrics: dict, eval_metrics: dict | None = None) -> str:
-        """steps/s and ETA come from the latest chunk: warm-up chunks (no updates) and the
-        first one (compile) are much faster or slower than the rest, so an average misleads."""
-        now = time.time()
-        last_t, last_steps = getattr(self, "_last", (self.t0, self.start_steps))
-        self._last = (now, env_steps)
-        sps = (env_steps - last_steps) / (now - last_t) if now > last_t else float("nan")
-        eta = (self.total - env_steps) / sps if sps > 0 else float("inf")
-        parts = [
-            f"[{self.label}] {env_steps:,}/{self.total:,} steps ({100 * env_steps / self.total:.0f}%)",
-            f"{sps:,.0f} steps/s/run",
-            f"ETA {_fmt_time(eta)}",
-            f"return {_mean(metrics['episode_return']):.1f}",
-            f"viol {_mean(metrics['violation_rate']):.3f}",
-        ]
-        if eval_metrics:
-            parts.append(f"eval {_mean(eval_metrics['eval_return']):.1f}/{_mean(eval_metrics['eval_violation_rate']):.2f}")
-        for k in ("alpha", "nu", "epsilon", "lam", "delta"):
-            if k in metrics:
-                parts.append(f"{k} {_mean(metrics[k]):.3g}")
-        line = " | ".join(parts)
+    def _emit(self, line: str) -> None:
         if self.tty:
             self.stream.write("\r" + line[:200].ljust(200))
         else:
             self.stream.write(line + "\n")
         self.stream.flush()
+
+    def note(self, what: str, once: bool = False) -> None:
+        """A status line while something long runs ("compiling…", "random warm-up…")."""
+        if once and what in self._noted:
+            return
+        self._noted.add(what)
+        self._emit(f"[{self.label}] {what}")
+
+    def timed(self, steps: int, seconds: float, updated: bool) -> None:
+        """``steps`` env steps per run ran in ``seconds``; ``updated``: they ran agent updates."""
+        if steps > 0 and seconds > 0:
+            self.rate["update" if updated else "warmup"] = steps / seconds
+
+    def eta(self, env_steps: int) -> float | None:
+        """Seconds left; None while the update phase has not been timed (and some of it is left)."""
+        warm_left = max(min(self.warmup_steps, self.total) - env_steps, 0)
+        upd_left = self.total - max(env_steps, min(self.warmup_steps, self.total))
+        t = 0.0
+        for left, phase in ((warm_left, "warmup"), (upd_left, "update")):
+            if left > 0:
+                rate = self.rate[phase] or (self.rate["update"] if phase == "warmup" else None)
+                if not rate:
+                    return None
+                t += left / rate
+        return t
+
+    def _head(self, env_steps: int) -> list[str]:
+        rate = self.rate["update"] if env_steps >= self.warmup_steps else self.rate["warmup"]
+        eta = self.eta(env_steps)
+        parts = [f"[{self.label}] {env_steps:,}/{self.total:,} steps ({100 * env_steps / self.total:.0f}%)"]
+        if env_steps < self.warmup_steps:
+            parts.append("random warm-up…")
+        parts.append(f"{fmt_metric(rate, ',.0f')} steps/s/run")
+        parts.append(f"ETA {_fmt_time(eta)}" if eta is not None else "ETA after the first updates")
+        if eta is not None and eta > HINT_AFTER_S and not self._hinted:
+            self._hinted = True
+            self._emit(HINT.format(eta=_fmt_hours(eta)))
+            if self.tty:
+                self.stream.write("\n")
+        return parts
+
+    def block(self, env_steps: int) -> str:
+        """The line after a block inside a chunk (the chunk's metrics come at its end)."""
+        line = " | ".join(self._head(env_steps))
+        self._emit(line)
+        return line
+
+    def update(self, env_steps: int, metrics: dict, eval_metrics: dict | None = None, timed: bool = True) -> str:
+        """The line after a chunk. ``timed``: time the chunk from the previous line (False when its
+        blocks were timed through :meth:`timed`)."""
+        now = time.time()
+        last_t, last_steps = getattr(self, "_last", (self.t0, self.start_steps))
+        self._last = (now, env_steps)
+        if timed and now > last_t:
+            updates = np.asarray(metrics.get("updates", 0), float)
+            self.timed(env_steps - last_steps, now - last_t, bool(np.any(updates > 0)))
+        parts = self._head(env_steps) + [
+            f"return {fmt_metric(_mean(metrics['episode_return']), '.1f')}",
+            f"viol {fmt_metric(_mean(metrics['violation_rate']), '.3f')}",
+        ]
+        if eval_metrics:
+            parts.append(f"eval {fmt_metric(_mean(eval_metrics['eval_return']), '.1f')}/"
+                         f"{fmt_metric(_mean(eval_metrics['eval_violation_rate']), '.2f')}")
+        for k in ("alpha", "nu", "epsilon", "lam", "delta"):
+            if k in metrics:
+                parts.append(f"{k} {fmt_metric(_mean(metrics[k]), '.3g')}")
+        line = " | ".join(parts)
+        self._emit(line)
         return line
 
     def close(self) -> None:

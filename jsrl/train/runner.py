@@ -31,6 +31,7 @@ from jsrl.agents.base import Spec
 from jsrl.agents.sorl import above_sup_warning
 from jsrl.config import ALGOS, ConfigError, RunConfig, RunOptions, dump
 from jsrl.train import checkpoint as ckpt
+from jsrl.train import blocks as chunk_blocks
 from jsrl.train import hosts, sharding
 from jsrl.train.logging import MetricsWriter, Progress, write_atomically
 from jsrl.train.loop import make_train
@@ -249,7 +250,11 @@ def run(cfg: RunConfig, run_dir: str | None = None, resume: bool = False, stream
         raise ConfigError(setup_error or f"process 0 could not write the run directory {run_dir}")
     task = getattr(trainer.env, "task", None)
     if not getattr(task, "physical", False):
-        return _train(cfg, trainer, runs, hp, keys, placement, run_dir, resume, stream, result)
+        try:
+            return _train(cfg, trainer, runs, hp, keys, placement, run_dir, resume, stream, result)
+        except KeyboardInterrupt:  # during the first compile, before the chunk loop's handler
+            stream.write(f"\ninterrupted before training began; {_drop_if_only_config(run_dir, resume)}\n")
+            return EXIT_INTERRUPTED
     from jsrl.envs.kinova import quiet_while_interrupted
 
     reached = {"loop": False}
@@ -283,6 +288,12 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
     task = getattr(trainer.env, "task", None)
     on_arm = bool(getattr(task, "physical", False))
     init_all, chunk_all, eval_all = run_programs(trainer, placement, donate=not on_arm)
+    # A chunk in blocks of ~30 s (jsrl.train.blocks), same results; not on the arm (its stop
+    # semantics are the chunk's) nor over several processes (block lengths come from each one's clock).
+    blocker = None
+    if getattr(trainer, "blocks", None) is not None and not on_arm and not hosts.several():
+        blocker = chunk_blocks.BlockRunner(trainer.blocks, cfg.loop.chunk_iters, cfg.loop.warmup_iters,
+                                           placement.batched, placement.replicated)
 
     loop = cfg.loop
     ckpt_dir = os.path.join(run_dir, "checkpoints")
@@ -290,6 +301,8 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
     start_chunk = 0
     t_compile = time.time()
     written_by = [provenance.version_info()]  # the jsrl versions that wrote the run, oldest first
+    midchunk = None  # ((state, sums), iterations done) of a chunk stopped at a block boundary
+    label = f"{cfg.env}/{cfg.algo} x{n_runs}" + (f" on {placement.size} devices" if placement.size > 1 else "")
     if resume:
         template = jax.eval_shape(jax.vmap(trainer.init), keys, hp)  # unpadded: restore keeps the real runs' rows
         state, meta, step = restore(ckpt_dir, run_dir, template, hp, cfg.algo, stream)
@@ -299,12 +312,18 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
         writer.truncate_after(start_chunk * loop.chunk_steps)
         hosts.barrier("jsrl: metrics truncated")
         print(f"resumed from checkpoint at {step:,} env steps", file=stream)
+        if blocker is not None:
+            sums_template = jax.eval_shape(lambda s: trainer.blocks.start(s)[1], template)
+            midchunk = chunk_blocks.read_midchunk(run_dir, start_chunk, template, sums_template, sorted(hp), stream)
+            if midchunk is not None:
+                midchunk = (placement.put(sharding.pad(midchunk[0], n_padded)), midchunk[1])
     else:
+        Progress(label, 1, 0, stream).note("compiling…")
         state = init_all(keys_dev, hp_dev)
     checkpointer = ckpt.Checkpointer(ckpt_dir)
     total = loop.run_steps
-    label = f"{cfg.env}/{cfg.algo} x{n_runs}" + (f" on {placement.size} devices" if placement.size > 1 else "")
-    progress = Progress(label, total, start_chunk * loop.chunk_steps, stream)
+    progress = Progress(label, total, start_chunk * loop.chunk_steps, stream,
+                        warmup_steps=loop.warmup_iters * loop.num_envs)
     last_train, last_eval = None, None
     compile_s = None
     status = 0
@@ -319,14 +338,31 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
 
     # On the arm the task's own SIGINT/SIGTERM handler is replaced here, so this one stops the arm
     # (the watcher thread does too, unless a library took its wakeup fd: signals module, Limits).
-    stop = _GracefulStop(stream, _GracefulStop.ON_ARM if on_arm else _GracefulStop.FINISH,
+    stop = _GracefulStop(stream, _GracefulStop.ON_ARM if on_arm else
+                         _GracefulStop.FINISH_BLOCK if blocker is not None else _GracefulStop.FINISH,
                          on_signal=task._stop_for_signal if on_arm else None)
     if reached is not None:
         reached["loop"] = True
     try:
         for c in range(start_chunk, loop.num_chunks):
             t_chunk = time.time()
-            new_state, metrics = chunk_all(state, c * loop.chunk_iters)
+            if blocker is None:
+                if c == start_chunk:
+                    progress.note("compiling and running the first chunk…")
+                new_state, metrics = chunk_all(state, c * loop.chunk_iters)
+            else:
+                if midchunk is not None:
+                    (ts, sums), pos = midchunk
+                    midchunk = None
+                else:
+                    (ts, sums), pos = blocker.start(state), 0
+                ts, sums, pos = blocker.run(ts, sums, c * loop.chunk_iters, pos,
+                                            on_block=_block_reporter(progress, loop, c),
+                                            should_stop=lambda: stop.requested)
+                if pos < loop.chunk_iters:  # stopped at a block boundary: checkpoint the chunk so far
+                    status = _save_midchunk(run_dir, ts, sums, c, pos, loop, checkpoint_meta, stream)
+                    break
+                new_state, metrics = ts, blocker.end(ts, sums)
             metrics = sharding.unpad(jax.device_get(metrics), n_runs)
             if compile_s is None:
                 compile_s = time.time() - t_compile
@@ -374,7 +410,7 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
                              f"with --resume {run_dir}\n")
                 status = EXIT_CHECKPOINT
                 break
-            progress.update(steps, metrics, eval_metrics)
+            progress.update(steps, metrics, eval_metrics, timed=blocker is None)
             last_train = metrics
             # Every process stops after the same chunk; on the arm, also when the watcher thread has
             # stopped it before Python's handler ran (the next chunk could not step it).
@@ -393,6 +429,8 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
                                  f"{ckpt_dir}: {save_error or 'on another process'}\n")
                     status = EXIT_CHECKPOINT
                     break
+                if blocker is not None:
+                    chunk_blocks.drop_midchunk(run_dir)
             if on_arm and saved and stop.requested:  # a Ctrl-C during the save: the next chunk could not run
                 stop_now = True
             unsaved = None if saved or not on_arm else (state, steps, c + 1)
@@ -452,6 +490,41 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
     return status
 
 
+def _block_reporter(progress: Progress, loop, c: int):
+    """``on_block`` of :meth:`BlockRunner.run`: "compiling…", the warm-up, a line after each block
+    inside the chunk, and the speed of each phase for the ETA."""
+    last = {}
+
+    def report(pos, iters, what):
+        if iters is not None:
+            if what == "compiling":
+                progress.note(f"compiling a block of {iters * loop.num_envs:,} env steps…")
+            elif what == "warmup":
+                progress.note("random warm-up…", once=True)
+            last.update(iters=iters, updated=what == "update")
+            return
+        progress.timed(last["iters"] * loop.num_envs, what, last["updated"])
+        if pos < loop.chunk_iters:
+            progress.block(c * loop.chunk_steps + pos * loop.num_envs)
+
+    return report
+
+
+def _save_midchunk(run_dir, ts, sums, c, pos, loop, checkpoint_meta, stream) -> int:
+    """A stop at a block boundary: the chunk so far checkpointed (jsrl.train.blocks), so --resume
+    continues it bit-exactly; the chunk's metrics row is written when it ends."""
+    steps = c * loop.chunk_steps + pos * loop.num_envs
+    try:
+        where = chunk_blocks.save_midchunk(run_dir, steps, ts, sums, {**checkpoint_meta(c, steps), "iters_done": pos})
+    except Exception as e:  # disk full, permissions
+        stream.write(f"\nerror: could not write the mid-chunk checkpoint at {steps:,} env steps: "
+                     f"{type(e).__name__}: {e}; {_what_next(run_dir)}\n")
+        return EXIT_CHECKPOINT
+    stream.write(f"\nstopped: checkpoint at {steps:,} env steps (mid-chunk, in {where}); "
+                 f"continue with --resume {run_dir}\n")
+    return EXIT_INTERRUPTED
+
+
 SUMMARY_INPUTS = ("eval_return", "eval_violation_rate", "episode_return", "violation_rate",
                   "cum_violations", "cum_episodes")
 
@@ -469,6 +542,19 @@ def _final_metrics(run_dir: str, runs: list[dict], env_steps: int) -> dict | Non
         return None
     return {k: np.array([math.nan if final[r["run"]].get(k) is None else final[r["run"]][k] for r in runs], float)
             for k in SUMMARY_INPUTS}
+
+
+def _drop_if_only_config(run_dir: str, resume: bool) -> str:
+    """A new run directory that holds nothing but its config.json is removed (a rerun would
+    otherwise meet it); says what became of it."""
+    try:
+        if not resume and hosts.is_main() and os.listdir(run_dir) == ["config.json"]:
+            os.remove(os.path.join(run_dir, "config.json"))
+            os.rmdir(run_dir)
+            return f"removed {run_dir}, which held only its config.json"
+    except OSError:
+        pass
+    return _what_next(run_dir)
 
 
 def _finished(run_dir: str, loop) -> bool:
@@ -499,6 +585,7 @@ class _GracefulStop:
     every signal: on the arm, the task's stop, whose own handler this one replaces."""
 
     FINISH = "finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)"
+    FINISH_BLOCK = "finishing this block (about 30 s at most), then writing a checkpoint (Ctrl-C again to abort)"
     # The arm's signal stop (jsrl.envs.kinova.signals) has already stopped it: a chunk still
     # running cannot step it again, and only one that had ended is checkpointed.
     ON_ARM = ("the arm is stopped; a chunk it was running ends here and is not kept, one that had "
