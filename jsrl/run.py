@@ -17,7 +17,13 @@ import argparse
 import dataclasses
 import sys
 
-from jsrl.config import ALGOS, ARM_COMMANDS, ARMS, ConfigError, build_config
+EXIT_INTERRUPTED = 130
+
+try:  # importing JAX takes seconds: a Ctrl-C in them is one line, not a traceback
+    from jsrl.config import ALGOS, ARM_COMMANDS, ARMS, ConfigError, build_config
+except KeyboardInterrupt:
+    sys.stderr.write("\ninterrupted while importing jsrl; nothing was written\n")
+    sys.exit(EXIT_INTERRUPTED)
 
 
 def _env_help() -> str:
@@ -85,6 +91,8 @@ def config_from_args(args: argparse.Namespace):
     group ``--algo a,b``); ConfigError on bad input."""
     if not args.algo or not args.env:
         raise ConfigError("--algo and --env are required (or --resume DIR)")
+    if args.ip and not args.arm:
+        raise ConfigError("--ip is the Gen3's address: it needs --arm kortex")
     from jsrl.envs import ENV_NAMES
 
     build = build_config
@@ -105,9 +113,15 @@ RESUME_FIXES = ("--algo", "--env", "--seeds", "--steps", "--num-envs", "--backen
                 "--arm", "--command", "--tool-offset")
 
 
-def warnings_for(cfg) -> list[str]:
+def warnings_for(cfg, backend_given: bool = False) -> list[str]:
     """Settings that are legal but rarely meant, one line each (printed, never refused)."""
+    from jsrl.envs import has_physics
+
     out = []
+    if backend_given and not cfg.options.arm and not has_physics(cfg.env):
+        out.append(f"{cfg.env} is pure JAX (no physics engine): --backend {cfg.options.backend} changes nothing")
+    if cfg.options.eval_every == 0:  # legal (a run too short to evaluate twice), but its curves have one point
+        out.append("eval_every=0: the policy is evaluated once, at the end of the run")
     if cfg.loop.warmup_steps >= cfg.loop.total_steps:  # e.g. a random-policy baseline
         out.append(f"warmup_steps ({cfg.loop.warmup_steps}) >= --steps ({cfg.loop.total_steps}): "
                    "every action is random and no update runs")
@@ -160,7 +174,7 @@ def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int
                 cfg = dataclasses.replace(cfg, options=dataclasses.replace(cfg.options, arm_ip=args.ip))
             return runner.run(cfg, run_dir=args.resume, resume=True, devices=args.devices)
         cfg = config_from_args(args)
-        for line in warnings_for(cfg[0] if isinstance(cfg, list) else cfg):
+        for line in warnings_for(cfg[0] if isinstance(cfg, list) else cfg, backend_given=args.backend is not None):
             sys.stderr.write(f"warning: {line}\n")
         if isinstance(cfg, list):  # --algo a,b,...: one program for the group (jsrl.train.group)
             from jsrl.train.group import run_group
@@ -170,6 +184,9 @@ def main(argv: list[str] | None = None, prog: str = "python -m jsrl.run") -> int
     except ConfigError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2
+    except KeyboardInterrupt:  # before the run's own handler is set up (imports, building the env)
+        sys.stderr.write("\ninterrupted before training began\n")
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -59,7 +59,8 @@ def curve(runs: list[Run], name: str):
 
 
 def _band(ax, steps, mean, std, color, label=None, style="-"):
-    ax.plot(steps, mean, style, color=color, label=label)
+    # One point (one logged chunk) is a marker: a line through one point is invisible.
+    ax.plot(steps, mean, style, color=color, label=label, marker="o" if len(steps) == 1 else None)
     if style == "-":
         ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
 
@@ -87,7 +88,7 @@ def _curve_rows(axes, tasks, methods, groups, colors, rows, extra=None):
                     drawn |= extra(ax, metric, runs, colors[m])
             if not drawn:
                 ax.text(0.5, 0.5, "not logged", ha="center", va="center", transform=ax.transAxes, alpha=0.6)
-            ax.set_ylabel(label if j == 0 else "")
+            ax.set_ylabel(label)
             if i == 0:
                 ax.set_title(task)
             if i == len(rows) - 1:
@@ -137,7 +138,7 @@ def _pareto_panel(ax, methods, task, groups, colors):
     front = sorted(pareto.pareto_front(ret, fail), key=lambda i: x[i])
     ax.plot(x[front], y[front], ":", color="black", linewidth=1)
     ax.set_xlabel("−failure rate (normalised)")
-    ax.set_ylabel("return (normalised)" if ax.get_subplotspec().colspan.start == 0 else "")
+    ax.set_ylabel("return (normalised)")
     ax.set_xlim(-1.1, 0.1)
     ax.set_ylim(-0.1, 1.1)
 
@@ -150,9 +151,13 @@ def render(layout: str, runs: list[Run], out: str, title: str = "") -> str:
     """Draw ``layout`` of ``runs`` into the PNG file ``out``; returns ``out``."""
     import matplotlib.pyplot as plt
 
+    from jsrl.analysis.plot import save
+
     fig = figure(layout, runs, title)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        save(fig, out)
+    finally:
+        plt.close(fig)
     return out
 
 
@@ -203,7 +208,7 @@ def figure(layout: str, runs: list[Run], title: str = ""):
                     ax.plot(x[-1:], y[-1:], "o", color=colors[m])
             ax.set_title(task)
             ax.set_xlabel("cumulative training violations")
-            ax.set_ylabel("undiscounted training return" if j == 0 else "")
+            ax.set_ylabel("undiscounted training return")
     handles = {}
     for ax in axes.flat:
         for h, lab in zip(*ax.get_legend_handles_labels()):

@@ -9,7 +9,9 @@ column per task, one line per method): see :mod:`jsrl.analysis.layouts`; with
 ``--algorithms-only`` its methods are the registered algorithms only, as in
 ``python -m jsrl.table --algorithms-only`` (a SORL Δ sweep gives its configured
 Δ's seeds as "sorl").
-A directory without ``metrics.csv`` is one ``error:`` line and exit status 2.
+Without ``--out`` the figure goes into the run directory (the current one for several), one file per
+layout: ``plot_<layout>.png``. A directory without ``metrics.csv``, or an ``--out`` that cannot be
+written, is one ``error:`` line and exit status 2.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import sys
 from collections import defaultdict
@@ -68,7 +71,7 @@ def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default"
         from jsrl.analysis.layouts import render
         from jsrl.analysis.tables import load_all
 
-        return render(layout, load_all(run_dirs, algorithms_only), out, title)
+        return render(layout, load_all(run_dirs, algorithms_only), out, title or default_title(run_dirs, layout))
     if algorithms_only:
         raise RunDirError("--algorithms-only needs a thesis --layout (the default layout draws each "
                           "run directory's sweep values as they are)")
@@ -82,29 +85,56 @@ def plot(run_dirs: list[str], out: str, title: str = "", layout: str = "default"
         for group, c in load_curves(d).items():
             all_curves[group if group not in all_curves else f"{group} ({d})"] = c
     present = [(m, label) for m, label in PANELS if any(m in c for c in all_curves.values())]
-    fig, axes = plt.subplots(1, len(present), figsize=(4 * len(present), 3.2), squeeze=False)
-    for ax, (metric, label) in zip(axes[0], present):
+    cols = min(3, len(present))  # a grid: a strip of 7 panels is 2640 px wide and 352 high
+    rows = math.ceil(len(present) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    for ax, (metric, label) in zip(axes.flat, present):
         for group, curves in all_curves.items():
             if metric not in curves:
                 continue
             steps, mean, std = curves[metric]
-            ax.plot(steps, mean, label=group)
+            # One point (an evaluation logged once) is a marker: a line through one point is invisible.
+            ax.plot(steps, mean, marker="o" if len(steps) == 1 else None, label=group)
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
         ax.set_title(label)
+        ax.set_ylabel(label)
         ax.set_xlabel("env steps per seed")
         ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(present):]:
+        ax.set_visible(False)
     axes[0][0].legend(fontsize=7)
-    if title:
-        fig.suptitle(title)
+    fig.suptitle(title or default_title(run_dirs, "default"))
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save(fig, out)
+    plt.close(fig)
     return out
+
+
+def default_title(run_dirs: list[str], layout: str) -> str:
+    """The runs (their directory names) and the layout."""
+    names = [os.path.basename(os.path.normpath(d)) for d in run_dirs]
+    shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+    return f"{shown} — {layout}"
+
+
+def default_out(run_dirs: list[str], layout: str) -> str:
+    """``plot_<layout>.png`` in the run directory (the current directory for several)."""
+    where = run_dirs[0] if len(distinct(run_dirs)) == 1 else "."
+    return os.path.join(where, f"plot_{layout}.png")
+
+
+def save(fig, out: str) -> None:
+    """``fig.savefig(out)``; a place that cannot be written is a :class:`RunDirError`."""
+    try:
+        fig.savefig(out, dpi=110)
+    except OSError as e:
+        raise RunDirError(f"--out {out}: cannot write it ({e.strerror or type(e).__name__})") from None
 
 
 def main(argv=None, prog: str = "python -m jsrl.plot") -> int:
     p = argparse.ArgumentParser(prog=prog, description=__doc__)
     p.add_argument("run_dirs", nargs="+")
-    p.add_argument("--out", default="curves.png")
+    p.add_argument("--out", help="PNG file (default: RUN_DIR/plot_<layout>.png)")
     p.add_argument("--title", default="")
     p.add_argument("--layout", default="default", choices=("default",) + LAYOUTS,
                    help="default: one panel per metric; fig3_3 / fig4_2 / fig4_3 / fig4_5: thesis figures")
@@ -113,7 +143,8 @@ def main(argv=None, prog: str = "python -m jsrl.plot") -> int:
     try:
         for d in a.run_dirs:
             check_run_dir(d)
-        print(plot(a.run_dirs, a.out, a.title, a.layout, a.algorithms_only))
+        out = a.out or default_out(a.run_dirs, a.layout)
+        print(plot(a.run_dirs, out, a.title, a.layout, a.algorithms_only))
     except RunDirError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2

@@ -370,9 +370,10 @@ def build_table(run_dirs: list[str], last_k: int = DEFAULT_LAST_K, algorithms_on
 
 
 def _pm(a: dict, digits: int) -> str:
-    if a["mean"] is None:
-        return "n/a"
-    return f"{a['mean']:.{digits}f} ± {a['std']:.{digits}f}"
+    if a["mean"] is None or not math.isfinite(a["mean"]):
+        return NOT_LOGGED
+    std = a.get("std")
+    return f"{a['mean']:.{digits}f} ± " + (f"{std:.{digits}f}" if std is not None and math.isfinite(std) else NOT_LOGGED)
 
 
 def to_markdown(table: dict) -> str:
@@ -417,6 +418,7 @@ def to_markdown(table: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+NOT_LOGGED = "—"  # a metric with no finite value (never logged, or NaN)
 SHORT_MARK = "†"
 EARLY_MARK = "‡"
 
@@ -435,7 +437,7 @@ def _early_eval(per_seed: dict) -> bool:
 
 
 def _int_cell(v) -> str:
-    return f"{int(v):,}" if v is not None and math.isfinite(v) else "n/a"
+    return f"{int(v):,}" if v is not None and math.isfinite(v) else NOT_LOGGED
 
 
 def _steps_cell(row: dict) -> str:

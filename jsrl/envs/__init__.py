@@ -12,7 +12,13 @@ import contextlib
 import dataclasses
 import io
 import sys
+import warnings
 from typing import Callable
+
+# Brax warns at every model load that its own pipelines are unmaintained; jsrl uses its MJCF loader
+# and the mjx pipeline (docs/backends.md), so the notice says nothing to a jsrl user.
+warnings.filterwarnings("ignore", message="Brax System, piplines and environments are not actively",
+                        category=UserWarning)
 
 
 def _import_mjx_without_warp_notice() -> None:
@@ -66,6 +72,8 @@ class TaskEntry:
     threshold: float | None
     backends: tuple[str, ...]
     default_backend: str = "mjx"
+    physics: bool = True
+    """False for a task with no physics engine, where ``backend`` changes nothing."""
     episode_length: int = 1000
     """Time limit in steps when none is given: 1000, or the task's source benchmark's (manipulation,
     car and drone circle)."""
@@ -95,6 +103,11 @@ def make_env(name: str, backend: str = "mjx", episode_length: int | None = None)
     if episode_length is None:
         episode_length = entry.episode_length
     return SafeEnv(entry.factory(backend), episode_length=episode_length, name=name)
+
+
+def has_physics(name: str) -> bool:
+    """Whether ``--backend`` changes anything for the registered task ``name``."""
+    return name not in _REGISTRY or _REGISTRY[name].physics
 
 
 def default_episode_length(name: str) -> int:
@@ -138,6 +151,7 @@ register(
         violation=f"point inside the hazard disk ||p - (1, 0)|| < {toy.HAZARD_RADIUS}",
         threshold=toy.HAZARD_RADIUS,
         backends=locomotion.BACKENDS,  # no physics: any backend name is accepted
+        physics=False,
     )
 )
 

@@ -125,6 +125,13 @@ def _host_sharding():
     return jax.sharding.SingleDeviceSharding(device)
 
 
+def _one_line(e: Exception, limit: int = 200) -> str:
+    """An error as one short line: TensorStore's messages run to dozens of lines of context."""
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    text = lines[0] if lines else ""
+    return f"{type(e).__name__}: {text[:limit]}{'…' if len(text) > limit or len(lines) > 1 else ''}"
+
+
 def _open(directory: str) -> ocp.CheckpointManager:
     if not os.path.isdir(directory):
         raise CheckpointError(f"no checkpoint directory at {directory}")
@@ -138,7 +145,7 @@ def _read_meta(mngr, directory: str, step: int | None) -> tuple[int, dict]:
     try:
         return step, dict(mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
     except Exception as e:  # orbax raises many types for damaged files
-        raise CheckpointUnreadable(f"checkpoint {step} in {directory} is unreadable: {type(e).__name__}: {e}",
+        raise CheckpointUnreadable(f"checkpoint {step} in {directory} is unreadable: {_one_line(e)}",
                                    step) from None
 
 
@@ -205,7 +212,7 @@ def restore(directory: str, template, step: int | None = None, zero_fill: tuple[
             return abstract, mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))
 
         unreadable = lambda e: e if isinstance(e, CheckpointError) else CheckpointUnreadable(  # noqa: E731
-            f"checkpoint {step} in {directory} is unreadable: {type(e).__name__}: {e}", step)
+            f"checkpoint {step} in {directory} is unreadable: {_one_line(e)}", step)
         try:
             abstract, out = read(key_of, filled)
         except Exception as e:
