@@ -116,7 +116,7 @@ class Trainer(NamedTuple):
     runs); ``chunk_many`` takes a leading run axis and is what the host loop jits."""
 
     init: object  # (key, hp) -> TrainState
-    chunk: object  # (TrainState, t0) -> (TrainState, metrics); t0 = first iteration index
+    chunk: object  # (TrainState, t0) -> (TrainState, metrics); t0 = first iteration index (not env steps)
     chunk_many: object  # the same for a leading run axis; resets only when some run needs one
     evaluate: object  # (TrainState, key) -> {"eval_return", "eval_violation_rate", ...}
     train: object  # (key, hp) -> (TrainState, per-chunk metrics): the whole run, pure
@@ -164,8 +164,27 @@ class GroupTrainer(NamedTuple):
     blocks: object = None  # ChunkBlocks of chunk_many (on tuples of member states)
 
 
+def empty_buffers(env: SafeEnv, agent: Agent, cfg: LoopConfig, agent_state) -> Buffers:
+    """One run's empty replay buffers for ``agent`` on ``env``: D (``buffer_size`` rows, at most the
+    run's length), D_c (``safety_buffer_size``) and D_0 (``initial_buffer_size`` observations), each
+    row shaped like one transition (with the agent's ``extras``). ``agent_state``: ``agent.init``'s."""
+    obs = jnp.zeros((env.observation_size,))
+    example = _transition_example(env, agent, agent_state, obs)
+    return Buffers(main=ring_init(example, min(cfg.buffer_size, cfg.run_steps)),
+                   safety=ring_init(example, cfg.safety_buffer_size),
+                   initial=ring_init(example["obs"], cfg.initial_buffer_size))
+
+
 def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
-    """One algorithm's trainer: the group of one member (one code path for both)."""
+    """The pure training loop of ``agent`` on ``env`` (a :class:`Trainer`).
+
+    ``trainer.init(key, hp)`` builds one run's :class:`TrainState` (``hp``: the agent's
+    hyperparameter dict, e.g. ``agent.hparams``); ``trainer.chunk(state, t0)`` runs
+    ``cfg.chunk_iters`` iterations from iteration index ``t0`` (iterations, not env steps: chunk
+    ``c`` starts at ``c * cfg.chunk_iters``) and returns the chunk's metrics; ``trainer.evaluate``
+    scores the deterministic policy; ``trainer.train(key, hp)`` is the whole run as one pure
+    function. ``chunk_many`` and ``blocks`` act on a leading run axis (what ``jsrl.run`` jits).
+    It is the group of one member (:func:`make_group_train`): one code path for both."""
     return make_group_train(env, (agent,), cfg).members[0]
 
 
