@@ -221,7 +221,8 @@ def _train_group(group, members, placement, group_dir, resume, stream, result) -
     checkpointers = [ckpt.Checkpointer(m.ckpt_dir) for m in members]
     progress = Progress(label, loop.run_steps, start_chunk * loop.chunk_steps, stream,
                         warmup_steps=loop.warmup_iters * loop.num_envs)
-    stop = single._GracefulStop(stream, single._GracefulStop.FINISH_BLOCK)
+    stop = single._GracefulStop(stream, single._GracefulStop.FINISH_BLOCK.format(blocker.target_s)
+                                if math.isfinite(blocker.target_s) else single._GracefulStop.FINISH)
     compile_s, status, c = None, 0, start_chunk
     try:
         for c in range(start_chunk, loop.num_chunks):

@@ -210,7 +210,8 @@ class Progress:
     def timed(self, steps: int, seconds: float, updated: bool) -> None:
         """``steps`` env steps per run ran in ``seconds``; ``updated``: they ran agent updates."""
         if steps > 0 and seconds > 0:
-            self.rate["update" if updated else "warmup"] = steps / seconds
+            self._phase = "update" if updated else "warmup"
+            self.rate[self._phase] = steps / seconds
 
     def eta(self, env_steps: int) -> float | None:
         """Seconds left; None while the update phase has not been timed (and some of it is left)."""
@@ -226,7 +227,7 @@ class Progress:
         return t
 
     def _head(self, env_steps: int) -> list[str]:
-        rate = self.rate["update"] if env_steps >= self.warmup_steps else self.rate["warmup"]
+        rate = self.rate[getattr(self, "_phase", "update" if env_steps >= self.warmup_steps else "warmup")]
         eta = self.eta(env_steps)
         parts = [f"[{self.label}] {env_steps:,}/{self.total:,} steps ({100 * env_steps / self.total:.0f}%)"]
         if env_steps < self.warmup_steps:

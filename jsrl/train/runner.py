@@ -339,7 +339,8 @@ def _train(cfg: RunConfig, trainer, runs, hp, keys, placement, run_dir: str, res
     # On the arm the task's own SIGINT/SIGTERM handler is replaced here, so this one stops the arm
     # (the watcher thread does too, unless a library took its wakeup fd: signals module, Limits).
     stop = _GracefulStop(stream, _GracefulStop.ON_ARM if on_arm else
-                         _GracefulStop.FINISH_BLOCK if blocker is not None else _GracefulStop.FINISH,
+                         _GracefulStop.FINISH_BLOCK.format(blocker.target_s)
+                         if blocker is not None and math.isfinite(blocker.target_s) else _GracefulStop.FINISH,
                          on_signal=task._stop_for_signal if on_arm else None)
     if reached is not None:
         reached["loop"] = True
@@ -585,7 +586,8 @@ class _GracefulStop:
     every signal: on the arm, the task's stop, whose own handler this one replaces."""
 
     FINISH = "finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)"
-    FINISH_BLOCK = "finishing this block (about 30 s at most), then writing a checkpoint (Ctrl-C again to abort)"
+    FINISH_BLOCK = ("finishing this block (blocks aim at {:g} s), then writing a checkpoint "
+                    "(Ctrl-C again to abort)")
     # The arm's signal stop (jsrl.envs.kinova.signals) has already stopped it: a chunk still
     # running cannot step it again, and only one that had ended is checkpointed.
     ON_ARM = ("the arm is stopped; a chunk it was running ends here and is not kept, one that had "
