@@ -115,10 +115,11 @@ RESUME_FIXES = ("--algo", "--env", "--seeds", "--steps", "--num-envs", "--backen
 
 def warnings_for(cfg, backend_given: bool = False) -> list[str]:
     """Settings that are legal but rarely meant, one line each (printed, never refused)."""
-    from jsrl.envs import has_physics
+    from jsrl.envs import backends, has_physics
 
     out = []
-    if backend_given and not cfg.options.arm and not has_physics(cfg.env):
+    # An unknown backend name is refused when the env is built: no warning about it first.
+    if backend_given and not cfg.options.arm and not has_physics(cfg.env) and cfg.options.backend in backends(cfg.env):
         out.append(f"{cfg.env} is pure JAX (no physics engine): --backend {cfg.options.backend} changes nothing")
     if cfg.options.eval_every == 0:  # legal (a run too short to evaluate twice), but its curves have one point
         out.append("eval_every=0: the policy is evaluated once, at the end of the run")

@@ -112,6 +112,9 @@ def meta_inputs(state, data, key, batch_size: int, rate, seen) -> MetaInputs:
 
 
 def make_meta_ppo_lag(cfg, spec: Spec) -> ppo_lag.OnPolicyAgent:
+    """Meta PPO-Lag: PPO-Lag whose ε is meta-learned (on-policy; trains through ``jsrl.train.onpolicy``).
+    ``cfg``: its NetConfig; ``spec``: the env's observation and action sizes; hyperparameters:
+    ``agent.hparams``."""
     nets = ppo_lag.make_nets(cfg, spec)
 
     def init(key, spec_, hp):

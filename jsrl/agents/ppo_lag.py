@@ -142,6 +142,7 @@ def rollout_violation_rate(rollout):
 # --- pieces ---------------------------------------------------------------
 
 def make_nets(cfg, spec: Spec) -> Nets:
+    """The actor and the value heads of ``cfg.hidden`` layers for ``spec``."""
     return Nets(Actor(tuple(cfg.hidden), spec.action_size, cfg.activation), ValueHeads(tuple(cfg.hidden), cfg.activation))
 
 
@@ -156,6 +157,8 @@ def init_state(nets: Nets, key, spec: Spec, hp: dict) -> PPOState:
 
 
 def make_act(nets: Nets):
+    """``act(state, obs, key, deterministic)`` of a PPO-family agent: a tanh-squashed Gaussian action and
+    its log-probability."""
     def act(state: PPOState, obs, key, deterministic: bool):
         mean, log_std = nets.actor.apply(state.actor, obs)
         if deterministic:

@@ -63,6 +63,8 @@ def make_rcpo(cfg: sac.NetConfig, spec: Spec) -> Agent:
 
 
 def make_rcpo_meta_sac(cfg: sac.NetConfig, spec: Spec, inner: str = "rmsprop") -> Agent:
+    """RCPO on Meta SAC's learner: the reward-penalty Lagrangian with ε meta-learned (``inner``: the inner
+    optimiser). ``cfg``: networks; ``spec``: the env's sizes; hyperparameters: ``agent.hparams``."""
     nets = sac.make_nets(cfg, spec)
 
     def init(key, spec_, hp):

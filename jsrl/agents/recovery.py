@@ -76,6 +76,8 @@ def shield(task_action, recovery_action, qc_task, epsilon):
 
 
 def make_sqrl(cfg: sac.NetConfig, spec: Spec, num_candidates: int = 16) -> Agent:
+    """SQRL: SAC-Lag whose action is the first of ``num_candidates`` policy samples that the safety critic
+    deems safe. ``cfg``: networks; ``spec``: the env's sizes; hyperparameters: ``agent.hparams``."""
     if num_candidates < 1:
         raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
     nets = sac.make_nets(cfg, spec)
@@ -97,6 +99,8 @@ def make_sqrl(cfg: sac.NetConfig, spec: Spec, num_candidates: int = 16) -> Agent
 
 
 def make_rrl_mf(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """Recovery RL (model-free): a task policy and a recovery policy, switched by the safety critic.
+    ``cfg``: networks; ``spec``: the env's sizes; hyperparameters: ``agent.hparams``."""
     nets = sac.make_nets(cfg, spec)
     target_entropy = -float(spec.action_size)
 

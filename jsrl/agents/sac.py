@@ -53,6 +53,7 @@ class Nets(NamedTuple):
 
 
 def make_nets(cfg: NetConfig, spec: Spec) -> Nets:
+    """The actor and the twin critic of ``cfg.hidden`` layers for ``spec``."""
     return Nets(
         Actor(tuple(cfg.hidden), spec.action_size, cfg.activation),
         TwinCritic(tuple(cfg.hidden), cfg.activation),
@@ -213,6 +214,8 @@ def soft_actor_loss(nets: Nets, actor_params, state: SACState, obs, key):
 
 
 def make_act(nets: Nets):
+    """``act(state, obs, key, deterministic)`` of a SAC-family agent: a tanh-squashed Gaussian sample, or
+    its mode when deterministic."""
     def act(state: SACState, obs, key, deterministic: bool = False):
         if deterministic:
             return policy_mode(nets, state.actor, obs), {}

@@ -110,6 +110,8 @@ def make_lagrangian_agent(cfg: sac.NetConfig, spec: Spec, name: str, hparams: di
 
 
 def make_sac_lag(cfg: sac.NetConfig, spec: Spec) -> Agent:
+    """SACv2-Lag: SAC with a Lagrange multiplier ν on the cost critic, ε its fixed target. ``cfg``:
+    networks (``NetConfig``); ``spec``: the env's sizes (``Spec``); hyperparameters: ``agent.hparams``."""
     return make_lagrangian_agent(cfg, spec, "sac_lag", LAG_HPARAMS, dual_first=True)
 
 

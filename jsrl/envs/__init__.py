@@ -110,6 +110,11 @@ def has_physics(name: str) -> bool:
     return name not in _REGISTRY or _REGISTRY[name].physics
 
 
+def backends(name: str) -> tuple[str, ...]:
+    """The ``--backend`` names the registered task ``name`` accepts (none for an unknown task)."""
+    return _REGISTRY[name].backends if name in _REGISTRY else ()
+
+
 def default_episode_length(name: str) -> int:
     """The registered task's time limit in steps (1000 unless the task module sets EPISODE_LENGTH)."""
     if name not in _REGISTRY:
