@@ -116,14 +116,25 @@ class Trainer(NamedTuple):
     runs); ``chunk_many`` takes a leading run axis and is what the host loop jits."""
 
     init: object  # (key, hp) -> TrainState
-    chunk: object  # (TrainState, t0) -> (TrainState, metrics); t0 = first iteration index
+    chunk: object  # (TrainState, t0) -> (TrainState, metrics); t0 = first iteration index (not env steps)
     chunk_many: object  # the same for a leading run axis; resets only when some run needs one
     evaluate: object  # (TrainState, key) -> {"eval_return", "eval_violation_rate", ...}
     train: object  # (key, hp) -> (TrainState, per-chunk metrics): the whole run, pure
     cfg: LoopConfig
     env: SafeEnv  # what it was built from, so tools can time or probe the parts alone
     agent: Agent
+    blocks: object = None  # ChunkBlocks of chunk_many (None: the chunk runs only whole)
 
+
+class ChunkBlocks(NamedTuple):
+    """``chunk_many`` in pieces, so the host can run a chunk as several shorter programs:
+    ``end(*block(*start(ts), t0, iters))`` over blocks that tile the chunk's iterations gives
+    ``chunk_many(ts, t0)`` bit for bit (the running sums are carried between blocks, and the
+    chunk's summary row is computed once, at its end). ``iters`` is static."""
+
+    start: object  # ts -> (ts, sums): a physical env's restart and the chunk's zero sums
+    block: object  # (ts, sums, t0, iters) -> (ts, sums): iterations t0 .. t0 + iters - 1
+    end: object  # (ts, sums) -> metrics: the chunk's summary row
 
 def _transition_example(env: SafeEnv, agent: Agent, agent_state, obs):
     action, extras = agent.act(agent_state, obs[None], jax.random.PRNGKey(0), False)
@@ -150,10 +161,30 @@ class GroupTrainer(NamedTuple):
     chunk_many: object  # (tuple of TrainState, t0) -> (tuple of TrainState, tuple of metrics)
     cfg: LoopConfig
     env: SafeEnv
+    blocks: object = None  # ChunkBlocks of chunk_many (on tuples of member states)
+
+
+def empty_buffers(env: SafeEnv, agent: Agent, cfg: LoopConfig, agent_state) -> Buffers:
+    """One run's empty replay buffers for ``agent`` on ``env``: D (``buffer_size`` rows, at most the
+    run's length), D_c (``safety_buffer_size``) and D_0 (``initial_buffer_size`` observations), each
+    row shaped like one transition (with the agent's ``extras``). ``agent_state``: ``agent.init``'s."""
+    obs = jnp.zeros((env.observation_size,))
+    example = _transition_example(env, agent, agent_state, obs)
+    return Buffers(main=ring_init(example, min(cfg.buffer_size, cfg.run_steps)),
+                   safety=ring_init(example, cfg.safety_buffer_size),
+                   initial=ring_init(example["obs"], cfg.initial_buffer_size))
 
 
 def make_train(env: SafeEnv, agent: Agent, cfg: LoopConfig) -> Trainer:
-    """One algorithm's trainer: the group of one member (one code path for both)."""
+    """The pure training loop of ``agent`` on ``env`` (a :class:`Trainer`).
+
+    ``trainer.init(key, hp)`` builds one run's :class:`TrainState` (``hp``: the agent's
+    hyperparameter dict, e.g. ``agent.hparams``); ``trainer.chunk(state, t0)`` runs
+    ``cfg.chunk_iters`` iterations from iteration index ``t0`` (iterations, not env steps: chunk
+    ``c`` starts at ``c * cfg.chunk_iters``) and returns the chunk's metrics; ``trainer.evaluate``
+    scores the deterministic policy; ``trainer.train(key, hp)`` is the whole run as one pure
+    function. ``chunk_many`` and ``blocks`` act on a leading run axis (what ``jsrl.run`` jits).
+    It is the group of one member (:func:`make_group_train`): one code path for both."""
     return make_group_train(env, (agent,), cfg).members[0]
 
 
@@ -251,15 +282,28 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
         } for s, st, u, m in zip(sums, stored, updated, metrics))
         return (tss, sums), None
 
-    def chunk_many(tss, t0):
-        """One chunk of every member's runs (what the CLI jits). A physical env starts the chunk
-        from a reset (see make_train)."""
+    def chunk_start(tss):
+        """A chunk's first step: a physical env starts it from a reset (see make_group_train);
+        every member's running sums start at zero."""
         tss = tuple(tss)
         if physical:
             tss = tuple(m.restart_episodes(ts) for m, ts in zip(members, tss))
-        sums = tuple(m.zero_sums(ts) for m, ts in zip(members, tss))
-        (tss, sums), _ = jax.lax.scan(iteration, (tss, sums), t0 + jnp.arange(cfg.chunk_iters), unroll=cfg.unroll)
-        return tss, tuple(jax.vmap(m.chunk_summary)(ts, s) for m, ts, s in zip(members, tss, sums))
+        return tss, tuple(m.zero_sums(ts) for m, ts in zip(members, tss))
+
+    def chunk_block(tss, sums, t0, iters):
+        """Iterations ``t0 .. t0 + iters - 1`` of a chunk, its running sums carried."""
+        (tss, sums), _ = jax.lax.scan(iteration, (tuple(tss), tuple(sums)), t0 + jnp.arange(iters), unroll=cfg.unroll)
+        return tss, sums
+
+    def chunk_end(tss, sums):
+        return tuple(jax.vmap(m.chunk_summary)(ts, s) for m, ts, s in zip(members, tss, sums))
+
+    def chunk_many(tss, t0):
+        """One chunk of every member's runs (what the CLI jits)."""
+        tss, sums = chunk_block(*chunk_start(tss), t0, cfg.chunk_iters)
+        return tss, chunk_end(tss, sums)
+
+    group_blocks = ChunkBlocks(chunk_start, chunk_block, chunk_end)
 
     def member_trainer(i, m):
         alone = []  # this member's own group of one, built when first used
@@ -284,9 +328,16 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
 
             return jax.lax.scan(body, m.init(key, hp), jnp.arange(cfg.num_chunks))
 
-        return Trainer(m.init, chunk, one_chunk_many, m.evaluate, train, cfg, env, agents[i])
+        blocks = None
+        if len(agents) == 1:  # the group's pieces on a tuple of one state
+            first = lambda pair: (pair[0][0], pair[1][0])  # noqa: E731
+            blocks = ChunkBlocks(lambda ts: first(chunk_start((ts,))),
+                                 lambda ts, sums, t0, iters: first(chunk_block((ts,), (sums,), t0, iters)),
+                                 lambda ts, sums: chunk_end((ts,), (sums,))[0])
+        return Trainer(m.init, chunk, one_chunk_many, m.evaluate, train, cfg, env, agents[i], blocks)
 
-    return GroupTrainer(tuple(member_trainer(i, m) for i, m in enumerate(members)), chunk_many, cfg, env)
+    return GroupTrainer(tuple(member_trainer(i, m) for i, m in enumerate(members)), chunk_many, cfg, env,
+                        group_blocks)
 
 
 class _Member(NamedTuple):
