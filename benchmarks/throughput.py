@@ -23,7 +23,6 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 
 
 def device_name() -> str:
@@ -83,7 +82,7 @@ def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, 
     from jsrl.config import ALGOS
     from jsrl.train.group import build_group_configs
     from jsrl.train.loop import make_group_train
-    from jsrl.train.runner import batched_hparams, build_env, run_table
+    from jsrl.train.runner import batched_hparams, build_env, run_keys, run_table
 
     cfgs = build_group_configs(list(algos), env_name, seeds,
                                _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets), [],
@@ -94,7 +93,7 @@ def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, 
     states = []
     for c, trainer in zip(cfgs, group.members):
         runs = run_table(c)
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+        keys = run_keys(runs)
         states.append(jax.jit(jax.vmap(trainer.init))(keys, batched_hparams(c, runs)))
     compile_s, ms, timed = _time_chunks(group.chunk_many, tuple(states), cfgs[0].loop)
     alone = [time_jsrl(a, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets)

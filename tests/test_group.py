@@ -9,7 +9,6 @@ import os
 import shutil
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -49,7 +48,7 @@ def test_a_group_program_reproduces_each_members_program_bit_for_bit():
     from jsrl.agents.base import Spec
     from jsrl.config import ALGOS, build_config
     from jsrl.train.loop import make_group_train
-    from jsrl.train.runner import batched_hparams, build_env, run_table
+    from jsrl.train.runner import batched_hparams, build_env, run_keys, run_table
 
     sets = ["hidden=16", "batch_size=8", "warmup_steps=70", "chunk_steps=50", "episode_length=30",
             "buffer_size=200", "safety_buffer_size=100", "initial_buffer_size=100", "initial_fill=4"]
@@ -60,7 +59,7 @@ def test_a_group_program_reproduces_each_members_program_bit_for_bit():
     states = []
     for c, trainer in zip(cfgs, group.members):
         runs = run_table(c)
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+        keys = run_keys(runs)
         states.append(jax.vmap(trainer.init)(keys, batched_hparams(c, runs)))
     chunk_group = jax.jit(group.chunk_many)
     chunk_alone = [jax.jit(t.chunk_many) for t in group.members]

@@ -18,7 +18,6 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jsrl import provenance
@@ -109,7 +108,7 @@ class _Member:
         self.cfg, self.trainer, self.run_dir = cfg, trainer, run_dir
         self.runs = single.run_table(cfg)
         self.hp = single.batched_hparams(cfg, self.runs)
-        self.keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in self.runs], jnp.uint32))
+        self.keys = single.run_keys(self.runs)
         self.ckpt_dir = os.path.join(run_dir, "checkpoints")
         self.last_train = self.last_eval = None
 

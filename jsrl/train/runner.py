@@ -97,6 +97,11 @@ def batched_hparams(cfg: RunConfig, runs: list[dict]) -> dict:
     return {k: jnp.asarray(v) for k, v in hp.items()}
 
 
+def run_keys(runs: list[dict]):
+    """One PRNG key per run, from its seed: a group member's runs get the same keys as its run alone."""
+    return jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+
+
 def build_trainer(cfg: RunConfig, connect: bool = True):
     """The pieces every consumer of a RunConfig needs: ``(trainer, runs, hp, keys)``.
 
@@ -115,7 +120,7 @@ def build_trainer(cfg: RunConfig, connect: bool = True):
         trainer = make_train(env, agent, cfg.loop)
     runs = run_table(cfg)
     hp = batched_hparams(cfg, runs)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray([r["seed"] for r in runs], jnp.uint32))
+    keys = run_keys(runs)
     return trainer, runs, hp, keys
 
 
