@@ -21,6 +21,7 @@ import json
 import platform
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 
@@ -35,13 +36,16 @@ def _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets):
             f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}", *sets]
 
 
-def _time_chunks(chunk_many, state, loop):
-    """(compile_s, ms per iteration, env steps per run timed) of a jitted chunk program: compiled
-    once (timed), run once untimed (allocations, autotuning), then over the remaining chunks."""
-    chunk = jax.jit(chunk_many, donate_argnums=0)
+def _compile(chunk_many, state):
+    """(compiled chunk program, compile_s): lowered and compiled once, timed."""
     t = time.time()
-    compiled = chunk.lower(state, 0).compile()
-    compile_s = time.time() - t
+    compiled = jax.jit(chunk_many, donate_argnums=0).lower(state, 0).compile()
+    return compiled, time.time() - t
+
+
+def _time_compiled(compiled, state, loop):
+    """(ms per iteration, env steps per run timed) of a compiled chunk program: run once untimed
+    (allocations, autotuning), then over the remaining chunks."""
     state, m = compiled(state, 0)
     jax.block_until_ready(m)
     n_chunks = max(1, loop.num_chunks - 1)
@@ -50,30 +54,77 @@ def _time_chunks(chunk_many, state, loop):
         state, m = compiled(state, c * loop.chunk_iters)
     jax.block_until_ready(m)
     wall = time.time() - t
-    return compile_s, 1000 * wall / (n_chunks * loop.chunk_iters), n_chunks * loop.chunk_steps
+    return 1000 * wall / (n_chunks * loop.chunk_iters), n_chunks * loop.chunk_steps
 
 
-def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
+def _time_chunks(chunk_many, state, loop):
+    """(compile_s, ms per iteration, env steps per run timed) of a jitted chunk program."""
+    compiled, compile_s = _compile(chunk_many, state)
+    return (compile_s, *_time_compiled(compiled, state, loop))
+
+
+def _prepare(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets):
+    """(chunk program, initial state, config) of one algorithm's seed-vmapped training program."""
     from jsrl.config import build_config
     from jsrl.plan import build_trainer
 
     cfg = build_config(algo, env_name, seeds, _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets),
                        total_steps=steps, num_envs=num_envs, backend=backend)
     trainer, _, hp, keys = build_trainer(cfg)
-    state = jax.jit(jax.vmap(trainer.init))(keys, hp)
-    compile_s, ms, timed = _time_chunks(trainer.chunk_many, state, cfg.loop)
-    per_seed = 1000 * cfg.loop.num_envs / ms
+    return trainer.chunk_many, jax.jit(jax.vmap(trainer.init))(keys, hp), cfg
+
+
+def _record(cfg, compile_s, ms, timed):
+    seeds, num_envs = cfg.seeds, cfg.loop.num_envs
+    per_seed = 1000 * num_envs / ms
     return {
-        "impl": "jsrl", "algo": algo, "env": env_name, "backend": backend, "seeds": seeds,
-        "num_envs": num_envs, "updates_per_iter": updates, "hidden": list(hidden), "batch": batch,
-        "compile_s": round(compile_s, 2), "steps_per_s_per_seed": round(per_seed, 1),
+        "impl": "jsrl", "algo": cfg.algo, "env": cfg.env, "backend": cfg.options.backend, "seeds": seeds,
+        "num_envs": num_envs, "updates_per_iter": cfg.loop.updates_per_iter, "hidden": list(cfg.net.hidden),
+        "batch": cfg.net.batch_size, "compile_s": round(compile_s, 2), "steps_per_s_per_seed": round(per_seed, 1),
         "steps_per_s_total": round(per_seed * seeds, 1), "ms_per_iter": round(ms, 3),
         "timed_env_steps_per_seed": timed,
     }
 
 
+def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=()):
+    chunk_many, state, cfg = _prepare(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, updates,
+                                      chunk_steps, sets)
+    return _record(cfg, *_time_chunks(chunk_many, state, cfg.loop))
+
+
+def time_separately(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=(),
+                    compile_threads=1):
+    """Each algorithm's own program, timed one after another: ``(records, compile wall s)``. With
+    ``compile_threads`` > 1 the programs are lowered one by one, then compiled concurrently (XLA
+    releases the GIL), so each record's ``compile_s`` is its time under that contention."""
+    prepared = [_prepare(a, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets)
+                for a in algos]
+    t = time.time()
+    if compile_threads > 1:
+        def lower(c, s):
+            t0 = time.time()
+            return jax.jit(c, donate_argnums=0).lower(s, 0), time.time() - t0
+
+        lowered = [lower(c, s) for c, s, _ in prepared]
+
+        def finish(item):  # compile_s: its own lowering + its compile under contention
+            low, lower_s = item
+            t0 = time.time()
+            compiled = low.compile()
+            return compiled, lower_s + time.time() - t0
+
+        with ThreadPoolExecutor(compile_threads) as pool:
+            compiled = list(pool.map(finish, lowered))
+    else:
+        compiled = [_compile(c, s) for c, s, _ in prepared]
+    wall = time.time() - t
+    records = [_record(cfg, compile_s, *_time_compiled(prog, state, cfg.loop))
+               for (prog, compile_s), (_, state, cfg) in zip(compiled, prepared)]
+    return records, wall
+
+
 def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=(),
-               separate=True):
+               separate=True, compile_threads=1):
     """The algorithms as one group program (``jsrl.run --algo a,b,...``) against each alone, one
     after another: the separate programs' ms per iteration are summed (a card time-slices
     processes), and ``speedup`` is that sum over the group's; ``separate`` False: the group alone
@@ -96,8 +147,9 @@ def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, 
         keys = run_keys(runs)
         states.append(jax.jit(jax.vmap(trainer.init))(keys, batched_hparams(c, runs)))
     compile_s, ms, timed = _time_chunks(group.chunk_many, tuple(states), cfgs[0].loop)
-    alone = [time_jsrl(a, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets)
-             for a in algos] if separate else []
+    del states  # donated
+    alone, alone_wall = time_separately(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates,
+                                        chunk_steps, sets, compile_threads) if separate else ([], 0.0)
     summed = sum(r["ms_per_iter"] for r in alone) or float("nan")
     runs = sum(len(run_table(c)) for c in cfgs)
     return {
@@ -106,6 +158,7 @@ def time_group(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, 
         "compile_s": round(compile_s, 2), "ms_per_iter": round(ms, 3),
         "steps_per_s_total": round(1000 * num_envs * runs / ms, 1), "timed_env_steps_per_seed": timed,
         "separate_ms_per_iter_sum": round(summed, 3) if alone else None, "separate_compile_s_sum": round(sum(r["compile_s"] for r in alone), 2),
+        "separate_compile_wall_s": round(alone_wall, 2), "compile_threads": compile_threads,
         "speedup": round(summed / ms, 3) if alone else None, "separate": alone,
     }
 
@@ -160,6 +213,9 @@ def main(argv=None):
     p.add_argument("--group", action="store_true",
                    help="time --algo's algorithms as one group program against each alone (summed)")
     p.add_argument("--group-only", action="store_true", help="with --group: skip timing each algorithm alone")
+    p.add_argument("--compile-threads", type=int, default=1,
+                   help="with --group: compile the single-algorithm programs this many at a time (their "
+                        "compile_s then includes the contention; separate_compile_wall_s is the wall time)")
     p.add_argument("--brax-sac", action="store_true", help="also time Brax's SAC at the same settings")
     p.add_argument("--set", action="append", default=[], help="extra jsrl setting key=value (e.g. unroll=4)")
     p.add_argument("--out", help="write results as JSON here")
@@ -170,7 +226,8 @@ def main(argv=None):
     for backend in a.backend.split(","):
         for seeds in (int(s) for s in a.seeds.split(",")) if a.group else ():
             r = time_group(a.algo.split(","), a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
-                           min(a.chunk_steps, a.steps), a.set, separate=not a.group_only)
+                           min(a.chunk_steps, a.steps), a.set, separate=not a.group_only,
+                           compile_threads=a.compile_threads)
             r["sets"] = a.set
             results["results"].append(r)
             print(json.dumps(r), flush=True)

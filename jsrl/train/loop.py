@@ -40,14 +40,16 @@ class LoopConfig:
     eval_episodes: int = 5  # deterministic-policy episodes per evaluation
     unroll: int = 1  # iterations unrolled per scan step (fewer loop trips on GPU; same results)
     branchless: bool = False  # select, not lax.cond, for auto-reset and warm-up (same results: docs/architecture.md)
+    reset_pool: int = 0  # > 0: finished envs restart from this many resets drawn at each chunk's start (docs/architecture.md)
 
     def validate(self) -> None:
         for name in ("total_steps", "num_envs", "updates_per_iter", "chunk_steps", "buffer_size",
                      "safety_buffer_size", "initial_buffer_size", "initial_fill", "eval_episodes", "unroll"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.warmup_steps < 0:
-            raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
+        for name in ("warmup_steps", "reset_pool"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         # Each iteration writes up to num_envs rows into D, D_c and D_0 at once (ring_add).
         for name in ("buffer_size", "safety_buffer_size", "initial_buffer_size"):
             if getattr(self, name) < self.num_envs:
@@ -100,6 +102,7 @@ class TrainState(NamedTuple):
     buffers: Buffers
     stats: EpisodeStats
     key: jax.Array
+    reset_pool: State = None  # LoopConfig.reset_pool > 0: the chunk's resets (a leading pool axis)
 
 
 class Trainer(NamedTuple):
@@ -215,6 +218,9 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
     if physical and cfg.branchless:
         raise ValueError(f"{env.name or 'this env'} drives hardware: branchless=True would reset it (a move home) "
                          "on every iteration; use the default branching loop")
+    if physical and cfg.reset_pool:
+        raise ValueError(f"{env.name or 'this env'} drives hardware or keeps its state on the host: its resets "
+                         "cannot be drawn ahead (reset_pool must be 0)")
     if physical and len(agents) > 1:
         raise ValueError("a physical env trains one algorithm at a time")
     n = cfg.num_envs
@@ -226,13 +232,28 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
     def fresh_envs(k_reset):
         return v_reset(jax.random.split(k_reset, n))
 
+    def pool_draw(tss):
+        """Every member's runs' reset pools, drawn in ONE batched reset; each run's key advances."""
+        split = [jax.vmap(jax.random.split)(ts.key) for ts in tss]
+        pools = _split(jax.vmap(lambda k: v_reset(jax.random.split(k, cfg.reset_pool)))(
+            _concat([k[:, 1] for k in split])), [_runs(ts) for ts in tss])
+        return tuple(ts._replace(key=k[:, 0], reset_pool=p) for ts, k, p in zip(tss, split, pools))
+
+    def from_pool(ts, k_reset):
+        """One run's ``n`` fresh states, drawn uniformly with replacement from its pool."""
+        idx = jax.random.randint(k_reset, (n,), 0, cfg.reset_pool)
+        return tmap(lambda x: x[idx], ts.reset_pool)
+
     def reset_finished(tss, k_resets):
         """All members' runs at once: a reset costs about half an MJX step, so it is computed
         only on iterations where some episode of some run ended (an env that did not end keeps
         its state, so a run's numbers do not depend on the others). The predicate is
-        unbatched, so this is a real branch, not a select."""
+        unbatched, so this is a real branch, not a select. With a reset pool a reset is a gather."""
         def do(tss, k_resets):
-            fresh = _split(jax.vmap(fresh_envs)(_concat(k_resets)), [_runs(k) for k in k_resets])
+            if cfg.reset_pool:
+                fresh = tuple(jax.vmap(from_pool)(ts, k) for ts, k in zip(tss, k_resets))
+            else:
+                fresh = _split(jax.vmap(fresh_envs)(_concat(k_resets)), [_runs(k) for k in k_resets])
             return tuple(jax.vmap(m.apply_reset)(ts, f) for m, ts, f in zip(members, tss, fresh))
 
         if cfg.branchless:  # apply_reset only replaces finished envs (a select), so no branch is needed
@@ -283,11 +304,13 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
         return (tss, sums), None
 
     def chunk_start(tss):
-        """A chunk's first step: a physical env starts it from a reset (see make_group_train);
-        every member's running sums start at zero."""
+        """A chunk's first step: a physical env starts it from a reset (see make_group_train), a
+        reset pool is drawn anew; every member's running sums start at zero."""
         tss = tuple(tss)
         if physical:
             tss = tuple(m.restart_episodes(ts) for m, ts in zip(members, tss))
+        if cfg.reset_pool:  # each chunk restarts episodes from its own fresh draws
+            tss = pool_draw(tss)
         return tss, tuple(m.zero_sums(ts) for m, ts in zip(members, tss))
 
     def chunk_block(tss, sums, t0, iters):
@@ -379,7 +402,10 @@ def _member_pieces(env: SafeEnv, agent: Agent, cfg: LoopConfig, v_reset, v_step)
         )
         zeros = jnp.zeros((n,))
         stats = EpisodeStats(zeros, zeros, jnp.zeros(()), jnp.zeros(()), zeros)
-        return TrainState(agent_state, env_state, buffers, stats, key)
+        # shapes only: every chunk draws its own pool (chunk_start); a key off the run's stream,
+        # so a run without a pool draws exactly what it drew before pools existed
+        pool = v_reset(jax.random.split(jax.random.fold_in(k_fill, 1), cfg.reset_pool)) if cfg.reset_pool else None
+        return TrainState(agent_state, env_state, buffers, stats, key, pool)
 
     def act(ts: TrainState, t):
         """One run's actions: ``(action, (extras, key), k_reset)``; random during the warm-up."""
