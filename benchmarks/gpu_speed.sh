@@ -1,23 +1,34 @@
 #!/usr/bin/env bash
-# One device-tool call of issue 26's speed measurements, in order of importance, each step bounded
-# by what is left of TOTAL_S (default 400); JSON per step under $OUT, the log in $OUT/speed_log.txt.
-# Usage (device tool, carry .whl and one .warp part): bash benchmarks/gpu_speed.sh PHASE [TOTAL_S]
-#   PHASE 1: sac_lag 8 seeds on mjx_fast (thesis setting); the 8-algorithm x 5-seed hopper group as
-#            one program; sac_lag alone on hopper (5 seeds) for the per-program cost; sac_lag on mjx.
-#   PHASE 2: needs warp-lang (benchmarks/warp_parts.sh): raw env step and sac_lag 8 seeds on warp.
+# Issue 26's GPU measurements as three device-tool calls back to back on one warm machine (it keeps
+# /tmp between calls), each step bounded by what is left of TOTAL_S (default 540); JSON per step
+# under $OUT, the log in $OUT/speed_log.txt. Usage: bash benchmarks/gpu_speed.sh PHASE [TOTAL_S]
+#   PHASE 1 (carry .whl and .warp/part.00): sac_lag 8 seeds on walker, mjx_fast at the thesis
+#            setting and with the latency levers; jsrl sac against Brax SAC; sac_lag 8 seeds on mjx.
+#   PHASE 2 (carry .warp/part.01): the 8-algorithm x 5-seed hopper group as one program against
+#            its 8 programs alone (compiled 8 at a time).
+#   PHASE 3 (carry .warp/part.02: warp-lang is then unpacked): the raw env step and sac_lag 8 seeds
+#            on warp, thesis setting and levers; kernels per update on the card; mjx_fast compiled
+#            without autotuning.
+# A call carries at most 64 MiB with the working tree: cut the split-wheel.sh stream so that
+# part.00 fits beside .whl (e.g. 36, 56 and the rest, in MB).
+# EXACT levers keep a run's numbers (unroll, branchless); LEVERS add the optional reset pool, which
+# changes how initial states are drawn (docs/architecture.md).
 # CPU rehearsal: DRY_RUN=1 OUT=/tmp/o SMALL=1 bash benchmarks/gpu_speed.sh 1 600
 set -u
 phase=${1:?PHASE}
-total=${2:-400}
+total=${2:-540}
 end=$(( $(date +%s) + total ))
 . "$(dirname "$0")/device_setup.sh"
 . "$(dirname "$0")/warp_parts.sh"
 if [[ -n ${SMALL:-} ]]; then  # a CPU rehearsal: tiny networks and a few hundred steps
-  tiny="--hidden 16 --batch 8"; S=400; C=200; E=point_hazard
+  tiny="--hidden 16 --batch 8"; S=400; C=200; E=point_hazard; W=walker_velocity; G=sac_lag,sac_c,sorl
+  GS=400; GC=200
 else
-  tiny=""; S=4000; C=2000; E=hopper_velocity
+  tiny=""; S=4000; C=2000; E=hopper_velocity; W=walker_velocity; G=sorl,asorl,sac_c,sac_lag,sqrl,rrl_mf,rspo,rcpo
+  GS=3000; GC=1000
 fi
-FIG43=sorl,asorl,sac_c,sac_lag,sqrl,rrl_mf,rspo,rcpo
+EXACT="--set unroll=4 --set branchless=true"  # same results as the default loop
+LEVERS="$EXACT --set reset_pool=256"
 step() {  # step NOMINAL_S NAME ARGS... : one measurement for at most NOMINAL_S, or what is left
   local nominal=$1 name=$2; shift 2
   local left=$(( end - $(date +%s) - 5 ))
@@ -26,23 +37,33 @@ step() {  # step NOMINAL_S NAME ARGS... : one measurement for at most NOMINAL_S,
   echo "== $name $(date +%T) (at most ${left}s)" | tee -a $OUT/speed_log.txt
   timeout "$left" python "$@" 2>&1 | grep -v -i -E "warn|brax system" | tee -a $OUT/speed_log.txt
 }
+sac_lag8() {  # sac_lag8 NOMINAL_S NAME BACKEND [STEPS] [extra args]: sac_lag, 8 seeds, walker
+  local nominal=$1 name=$2 backend=$3 steps=${4:-$S}; shift 4
+  step "$nominal" "$name" benchmarks/throughput.py --algo sac_lag --env $W --seeds 8 --backend "$backend" \
+    --steps "$steps" --chunk-steps $((steps / 2)) $tiny "$@" --out $OUT/$name.json
+}
 case $phase in
   1)
-    step 100 a_sac_lag8 benchmarks/throughput.py --algo sac_lag --env walker_velocity --seeds 8 \
-      --backend mjx_fast --steps $S --chunk-steps $C $tiny --out $OUT/a_sac_lag8.json
-    step 300 b_group_hopper benchmarks/throughput.py --group --group-only --algo $FIG43 --env $E --seeds 5 \
-      --backend mjx_fast --steps $S --chunk-steps $C $tiny --out $OUT/b_group_hopper.json
-    step 90 b_single_sac_lag benchmarks/throughput.py --algo sac_lag --env $E --seeds 5 \
-      --backend mjx_fast --steps $S --chunk-steps $C $tiny --out $OUT/b_single_sac_lag.json
-    step 100 a_sac_lag8_mjx benchmarks/throughput.py --algo sac_lag --env walker_velocity --seeds 8 \
-      --backend mjx --steps $((S / 2)) --chunk-steps $((C / 2)) $tiny --out $OUT/a_sac_lag8_mjx.json
+    sac_lag8 80 a_mjx_fast mjx_fast $S
+    sac_lag8 100 a_mjx_fast_exact mjx_fast $S $EXACT
+    sac_lag8 100 a_mjx_fast_levers mjx_fast $S $LEVERS
+    step 150 d_sac_vs_brax benchmarks/throughput.py --algo sac --env $W --seeds 1 --backend mjx_fast \
+      --steps $S --chunk-steps $C $tiny --brax-sac --out $OUT/d_sac_vs_brax.json
+    sac_lag8 120 a_mjx mjx $((S / 2))
     ;;
   2)
-    step 120 warp_env_step benchmarks/env_step.py --env walker_velocity --backend warp,mjx_fast \
-      --batch 8,64,1024 --steps 200 --repeats 5 --out $OUT/warp_env_step.json
-    step 150 a_sac_lag8_warp benchmarks/throughput.py --algo sac_lag --env walker_velocity --seeds 8 \
-      --backend warp --steps $S --chunk-steps $C $tiny --out $OUT/a_sac_lag8_warp.json
+    step 560 bc_group_hopper benchmarks/throughput.py --group --compile-threads 8 --algo $G --env $E \
+      --seeds 5 --backend mjx_fast --steps $GS --chunk-steps $GC $tiny --out $OUT/bc_group_hopper.json
     ;;
-  *) echo "error: PHASE $phase: expected 1 or 2" >&2; exit 2 ;;
+  3)
+    step 90 warp_env_step benchmarks/env_step.py --env $W --backend warp --batch 8,64 --steps 200 \
+      --repeats 5 --out $OUT/warp_env_step.json
+    sac_lag8 90 a_warp warp $S
+    sac_lag8 100 a_warp_exact warp $S $EXACT
+    sac_lag8 100 a_warp_levers warp $S $LEVERS
+    step 80 kernels_sac_lag8 benchmarks/kernel_count.py --algo sac_lag --seeds 8
+    XLA_FLAGS=--xla_gpu_autotune_level=0 sac_lag8 80 a_mjx_fast_no_autotune mjx_fast $S
+    ;;
+  *) echo "error: PHASE $phase: expected 1, 2 or 3" >&2; exit 2 ;;
 esac
 echo "== end $(date +%T)" | tee -a $OUT/speed_log.txt
