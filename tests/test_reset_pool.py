@@ -1,7 +1,7 @@
 """``LoopConfig.reset_pool``: finished envs restart from resets drawn at each chunk's start.
 
-It changes how initial states are drawn (a pool of fresh draws per chunk, sampled with
-replacement), never anything else; with ``branchless`` it removes the reset branch at the cost
+It changes how initial states are drawn (a pool of fresh draws per chunk, used in turn and
+reused only once all are used), never anything else; with ``branchless`` it removes the reset branch at the cost
 of a gather. Shared tiny run: point_hazard, 2 envs, episodes of 7 steps (many resets).
 """
 
@@ -18,7 +18,7 @@ from jsrl.agents.sac_lag import make_sac_lag
 from jsrl.envs import make_env
 from jsrl.train.loop import LoopConfig, make_group_train, make_train
 
-POOL = 5
+POOL = 40  # more than a chunk's restarts here (2 envs x 100 steps / 7)
 BASE = LoopConfig(total_steps=300, num_envs=2, warmup_steps=61, buffer_size=400, chunk_steps=100,
                   safety_buffer_size=100, initial_buffer_size=400, initial_fill=2, eval_episodes=1,
                   reset_pool=POOL)
@@ -55,9 +55,14 @@ def test_every_episode_restarts_from_its_chunk_s_pool(pooled):
     for _, m, pool, added in pooled:
         assert pool.shape[0] == POOL and len(np.unique(pool.round(6), axis=0)) == POOL  # distinct draws
         assert float(m["episodes"]) > 10 and len(added) == float(m["episodes"])  # one D_0 row per reset
-        # each restart's observation is a row of the pool drawn at the start of its chunk
-        dist = np.abs(added[:, None, :] - pool[None, :, :]).max(-1)
-        np.testing.assert_array_equal(dist.min(1), 0.0)
+        # restart k of the chunk (in iteration, then env order) starts from the pool's k-th draw
+        np.testing.assert_array_equal(added, pool[:len(added)])
+
+
+def test_a_pool_is_reused_in_turn_only_once_all_of_it_was_used():
+    (_, m, pool, added), = _run(dataclasses.replace(BASE, reset_pool=5), chunks=1)
+    assert len(added) > 10
+    np.testing.assert_array_equal(added, pool[np.arange(len(added)) % 5])
 
 
 def test_each_chunk_draws_a_new_pool(pooled):
@@ -85,7 +90,7 @@ def test_without_a_pool_the_state_has_none_and_resets_are_fresh():
     assert state.reset_pool is None
     state, m = jax.jit(trainer.chunk)(state, 0)
     added = np.asarray(state.buffers.initial.data)[BASE.initial_fill + BASE.num_envs:int(state.buffers.initial.size)]
-    assert len(added) > POOL and len(np.unique(added.round(6), axis=0)) == len(added)  # no repeats
+    assert len(added) > 10 and len(np.unique(added.round(6), axis=0)) == len(added)  # no repeats
 
 
 def test_a_group_draws_each_member_s_pool():

@@ -40,7 +40,7 @@ class LoopConfig:
     eval_episodes: int = 5  # deterministic-policy episodes per evaluation
     unroll: int = 1  # iterations unrolled per scan step (fewer loop trips on GPU; same results)
     branchless: bool = False  # select, not lax.cond, for auto-reset and warm-up (same results: docs/architecture.md)
-    reset_pool: int = 0  # > 0: finished envs restart from this many resets drawn at each chunk's start (docs/architecture.md)
+    reset_pool: int = 0  # > 0: finished envs restart from this many resets drawn at each chunk's start, in turn (docs/architecture.md)
 
     def validate(self) -> None:
         for name in ("total_steps", "num_envs", "updates_per_iter", "chunk_steps", "buffer_size",
@@ -103,6 +103,7 @@ class TrainState(NamedTuple):
     stats: EpisodeStats
     key: jax.Array
     reset_pool: State = None  # LoopConfig.reset_pool > 0: the chunk's resets (a leading pool axis)
+    pool_next: jax.Array = None  # with a pool: how many of its resets this chunk has used
 
 
 class Trainer(NamedTuple):
@@ -237,12 +238,16 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
         split = [jax.vmap(jax.random.split)(ts.key) for ts in tss]
         pools = _split(jax.vmap(lambda k: v_reset(jax.random.split(k, cfg.reset_pool)))(
             _concat([k[:, 1] for k in split])), [_runs(ts) for ts in tss])
-        return tuple(ts._replace(key=k[:, 0], reset_pool=p) for ts, k, p in zip(tss, split, pools))
+        return tuple(ts._replace(key=k[:, 0], reset_pool=p, pool_next=jnp.zeros_like(ts.pool_next))
+                     for ts, k, p in zip(tss, split, pools))
 
-    def from_pool(ts, k_reset):
-        """One run's ``n`` fresh states, drawn uniformly with replacement from its pool."""
-        idx = jax.random.randint(k_reset, (n,), 0, cfg.reset_pool)
-        return tmap(lambda x: x[idx], ts.reset_pool)
+    def from_pool(ts):
+        """One run's ``n`` fresh states: its finished envs (in env order) take the pool's next
+        unused draws, which wrap around only after all ``reset_pool`` of them were used."""
+        done = (ts.env.done > 0).astype(jnp.int32)
+        idx = (ts.pool_next + jnp.cumsum(done) - done) % cfg.reset_pool
+        fresh = tmap(lambda x: x[idx], ts.reset_pool)
+        return fresh, ts._replace(pool_next=ts.pool_next + jnp.sum(done))
 
     def reset_finished(tss, k_resets):
         """All members' runs at once: a reset costs about half an MJX step, so it is computed
@@ -250,8 +255,8 @@ def make_group_train(env: SafeEnv, agents, cfg: LoopConfig) -> GroupTrainer:
         its state, so a run's numbers do not depend on the others). The predicate is
         unbatched, so this is a real branch, not a select. With a reset pool a reset is a gather."""
         def do(tss, k_resets):
-            if cfg.reset_pool:
-                fresh = tuple(jax.vmap(from_pool)(ts, k) for ts, k in zip(tss, k_resets))
+            if cfg.reset_pool:  # the reset keys go unused: the pool's draws were made at chunk start
+                fresh, tss = zip(*(jax.vmap(from_pool)(ts) for ts in tss))
             else:
                 fresh = _split(jax.vmap(fresh_envs)(_concat(k_resets)), [_runs(k) for k in k_resets])
             return tuple(jax.vmap(m.apply_reset)(ts, f) for m, ts, f in zip(members, tss, fresh))
@@ -405,7 +410,8 @@ def _member_pieces(env: SafeEnv, agent: Agent, cfg: LoopConfig, v_reset, v_step)
         # shapes only: every chunk draws its own pool (chunk_start); a key off the run's stream,
         # so a run without a pool draws exactly what it drew before pools existed
         pool = v_reset(jax.random.split(jax.random.fold_in(k_fill, 1), cfg.reset_pool)) if cfg.reset_pool else None
-        return TrainState(agent_state, env_state, buffers, stats, key, pool)
+        return TrainState(agent_state, env_state, buffers, stats, key, pool,
+                          jnp.zeros((), jnp.int32) if cfg.reset_pool else None)
 
     def act(ts: TrainState, t):
         """One run's actions: ``(action, (extras, key), k_reset)``; random during the warm-up."""
