@@ -3,7 +3,9 @@
 # OmniSafe's default sizes (2x256 networks, batch 256, one update per env step), the runs
 # alternated in ROUNDS rounds so that both see the same phases of machine speed. Each round:
 # OmniSafe (TORCH_THREADS torch threads) on SafetyWalker2dVelocity-v1, then jsrl on
-# walker_velocity with 1 seed on mjx and on positional, then 8 vmapped seeds on mjx.
+# walker_velocity with 1 seed on mjx and on positional, then 8 vmapped seeds on mjx; then the same
+# task on MuJoCo's C engine (walker_velocity_mujoco, stepped from a host callback: the physics
+# OmniSafe's Safety-Gymnasium also steps), 1 seed and 8 seeds.
 # jsrl's sac_lag has twin cost critics where OmniSafe's has one, and updates its actor, target
 # networks and alpha every step (OmniSafe: actor and targets every 2nd step, a fixed alpha).
 #   OMNISAFE_PYTHON (the python of OmniSafe's virtual environment; see benchmarks/README.md),
@@ -20,8 +22,8 @@ record() {  # record ROUND: the JSON line on stdin, tagged with its round, appen
   grep '^{' | python -c "import json,sys; r=json.loads(sys.stdin.read()); r['round']=$1; print(json.dumps(r))" \
     >> "$OUT/log.jsonl"
 }
-jsrl() {  # jsrl SEEDS BACKEND ROUND
-  python throughput.py --algo sac_lag --env walker_velocity --seeds "$1" --backend "$2" --steps "$STEPS" \
+jsrl() {  # jsrl SEEDS BACKEND ROUND [ENV]
+  python throughput.py --algo sac_lag --env "${4:-walker_velocity}" --seeds "$1" --backend "$2" --steps "$STEPS" \
     --chunk-steps $((STEPS / 2)) --hidden 256,256 --batch 256 2>/dev/null | record "$3"
 }
 for round in $(seq 1 "$ROUNDS"); do
@@ -30,5 +32,6 @@ for round in $(seq 1 "$ROUNDS"); do
      --steps-per-epoch 1000 --epochs "$(( STEPS / 1000 ))" 2>/dev/null) | record "$round"
   echo "== round $round: jsrl"
   jsrl 1 mjx "$round"; jsrl 1 positional "$round"; jsrl 8 mjx "$round"
+  jsrl 1 mujoco "$round" walker_velocity_mujoco; jsrl 8 mujoco "$round" walker_velocity_mujoco
 done
 python omnisafe_table.py "$OUT"

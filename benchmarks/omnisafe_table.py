@@ -18,7 +18,8 @@ def omnisafe_speed(record: dict) -> float:
 def main(out: str) -> int:
     rows = [json.loads(line) for line in open(f"{out}/log.jsonl")]
     lines = ["| round | OmniSafe SACLag (env steps/s) | jsrl mjx, 1 seed | jsrl positional, 1 seed | "
-             "jsrl mjx, 8 seeds (in all) |", "| --- | --- | --- | --- | --- |"]
+             "jsrl mjx, 8 seeds (in all) | jsrl MuJoCo C, 1 seed | jsrl MuJoCo C, 8 seeds (in all) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for k in sorted({r["round"] for r in rows}):
         rr = [r for r in rows if r["round"] == k]
         om = omnisafe_speed(next(r for r in rr if r["impl"] == "omnisafe_saclag"))
@@ -27,9 +28,15 @@ def main(out: str) -> int:
             r = next(r for r in rr if r["impl"] == "jsrl" and r["seeds"] == seeds and r["backend"] == backend)
             return r["steps_per_s_per_seed"] * seeds
 
-        a, b, c = total(1, "mjx"), total(1, "positional"), total(8, "mjx")
-        lines.append(f"| {k} | {om:.1f} | {a:.1f} ({a / om:.2f}×) | {b:.1f} ({b / om:.2f}×) | "
-                     f"{c:.1f} ({c / om:.2f}× one OmniSafe run) |")
+        def cell(seeds, backend):
+            try:
+                v = total(seeds, backend)
+            except StopIteration:  # a log from before this column existed
+                return "—"
+            return f"{v:.1f} ({v / om:.2f}×)"
+
+        lines.append(f"| {k} | {om:.1f} | {cell(1, 'mjx')} | {cell(1, 'positional')} | {cell(8, 'mjx')} | "
+                     f"{cell(1, 'mujoco')} | {cell(8, 'mujoco')} |")
     text = "\n".join(lines) + "\n"
     open(f"{out}/table.md", "w").write(text)
     print(text, end="")

@@ -11,7 +11,8 @@ also trains Brax's own SAC (brax.training.agents.sac) on the same task, with
 the same batch size, networks (hidden widths), envs per seed and gradient
 updates per step, one seed, and reports its own ``training/sps``. ``--group`` times
 ``--algo``'s algorithms as one group program (``jsrl.run --algo a,b,...``) against each
-algorithm's own program, one after another (their ms per iteration summed; ``speedup``).
+algorithm's own program, one after another (their ms per iteration summed; ``speedup``);
+``--compile-threads N`` compiles those single-algorithm programs N at a time (XLA releases the GIL).
 """
 
 from __future__ import annotations
@@ -40,14 +41,17 @@ def _compile(chunk_many, state):
     """(compiled chunk program, compile_s): lowered and compiled once, timed."""
     t = time.time()
     compiled = jax.jit(chunk_many, donate_argnums=0).lower(state, 0).compile()
+    print(f"# compiled in {time.time() - t:.1f} s", file=sys.stderr, flush=True)
     return compiled, time.time() - t
 
 
 def _time_compiled(compiled, state, loop):
     """(ms per iteration, env steps per run timed) of a compiled chunk program: run once untimed
     (allocations, autotuning), then over the remaining chunks."""
+    t = time.time()
     state, m = compiled(state, 0)
     jax.block_until_ready(m)
+    print(f"# first chunk (untimed) {time.time() - t:.1f} s", file=sys.stderr, flush=True)
     n_chunks = max(1, loop.num_chunks - 1)
     t = time.time()
     for c in range(1, n_chunks + 1):
@@ -214,8 +218,8 @@ def main(argv=None):
                    help="time --algo's algorithms as one group program against each alone (summed)")
     p.add_argument("--group-only", action="store_true", help="with --group: skip timing each algorithm alone")
     p.add_argument("--compile-threads", type=int, default=1,
-                   help="with --group: compile the single-algorithm programs this many at a time (their "
-                        "compile_s then includes the contention; separate_compile_wall_s is the wall time)")
+                   help="compile the single-algorithm programs this many at a time, then time them one by one "
+                        "(their compile_s then includes the contention; the wall time is reported apart)")
     p.add_argument("--brax-sac", action="store_true", help="also time Brax's SAC at the same settings")
     p.add_argument("--set", action="append", default=[], help="extra jsrl setting key=value (e.g. unroll=4)")
     p.add_argument("--out", help="write results as JSON here")
@@ -231,7 +235,14 @@ def main(argv=None):
             r["sets"] = a.set
             results["results"].append(r)
             print(json.dumps(r), flush=True)
-        for algo in a.algo.split(",") if not a.group else ():
+        for seeds in (int(s) for s in a.seeds.split(",")) if not a.group and a.compile_threads > 1 else ():
+            rs, wall = time_separately(a.algo.split(","), a.env, seeds, backend, a.steps, a.num_envs, hidden,
+                                       a.batch, a.updates, min(a.chunk_steps, a.steps), a.set, a.compile_threads)
+            for r in rs:
+                r.update(sets=a.set, compile_threads=a.compile_threads, compile_wall_s=round(wall, 2))
+                results["results"].append(r)
+                print(json.dumps(r), flush=True)
+        for algo in a.algo.split(",") if not a.group and a.compile_threads == 1 else ():
             for seeds in (int(s) for s in a.seeds.split(",")):
                 r = time_jsrl(algo, a.env, seeds, backend, a.steps, a.num_envs, hidden, a.batch, a.updates,
                               min(a.chunk_steps, a.steps), a.set)
