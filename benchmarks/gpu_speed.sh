@@ -11,8 +11,8 @@
 #   PHASE 4: the group's 8 programs alone, compiled 8 at a time, then timed one by one.
 # The first process on a fresh machine pays CUDA's start and an empty autotuning cache: a
 # sac_lag 8-seed mjx_fast step then needs about 90 s (compile 38 s), not the 60 s of a warm one.
-# A call carries at most 64 MiB with the working tree: cut the split-wheel.sh stream so that
-# part.00 fits beside .whl (e.g. 36, 56 and the rest, in MB).
+# A call carries at most 64 MiB with the working tree: after shared/tools/split-wheel.sh, run
+# benchmarks/warp_recut.sh so that part.00 fits beside .whl.
 # POOL keeps a run's updates but changes how initial states are drawn (docs/architecture.md).
 # CPU rehearsal: DRY_RUN=1 OUT=/tmp/o SMALL=1 bash benchmarks/gpu_speed.sh 1 600
 set -u

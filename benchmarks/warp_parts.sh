@@ -1,7 +1,8 @@
 # Sourced by device-tool scripts after device_setup.sh: brings warp-lang onto the GPU machine in
 # parts. Its wheel (~150 MB) is more than one call may carry (64 MiB), so
-# shared/tools/split-wheel.sh packs it into .warp/part.00, part.01, ... (under 45 MB each); carry
-# ".whl" and one part per call, back to back on the warm machine (it keeps /tmp between calls).
+# shared/tools/split-wheel.sh packs it into .warp/part.00, part.01, ... and warp_recut.sh re-cuts
+# them so that part.00 fits beside .whl; carry ".whl" with part.00, then one part per call, back
+# to back on the warm machine (it keeps /tmp between calls).
 # Each call copies the parts it carries into /tmp/warp_parts; once all WARP_PARTS of them are
 # there they are unpacked into /tmp/warp_site, which goes on PYTHONPATH (then and in every later
 # call). DRY_RUN=1 (a CPU rehearsal) uses the system's warp, if any, and touches nothing.
