@@ -37,12 +37,25 @@ def _settings(steps, num_envs, hidden, batch, updates, chunk_steps, sets):
             f"chunk_steps={chunk_steps}", "warmup_steps=0", f"buffer_size={max(steps, chunk_steps) + num_envs}", *sets]
 
 
+def _lower(chunk_many, state):
+    """(lowered chunk program, lower_s)."""
+    t = time.time()
+    return jax.jit(chunk_many, donate_argnums=0).lower(state, 0), time.time() - t
+
+
+def _finish(lowered):
+    """(compiled program, compile_s) of a :func:`_lower` result: its lowering plus its compile."""
+    low, lower_s = lowered
+    t = time.time()
+    compiled = low.compile()
+    compile_s = lower_s + time.time() - t
+    print(f"# compiled in {compile_s:.1f} s", file=sys.stderr, flush=True)
+    return compiled, compile_s
+
+
 def _compile(chunk_many, state):
     """(compiled chunk program, compile_s): lowered and compiled once, timed."""
-    t = time.time()
-    compiled = jax.jit(chunk_many, donate_argnums=0).lower(state, 0).compile()
-    print(f"# compiled in {time.time() - t:.1f} s", file=sys.stderr, flush=True)
-    return compiled, time.time() - t
+    return _finish(_lower(chunk_many, state))
 
 
 def _time_compiled(compiled, state, loop):
@@ -98,29 +111,15 @@ def time_jsrl(algo, env_name, seeds, backend, steps, num_envs, hidden, batch, up
 
 def time_separately(algos, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets=(),
                     compile_threads=1):
-    """Each algorithm's own program, timed one after another: ``(records, compile wall s)``. With
-    ``compile_threads`` > 1 the programs are lowered one by one, then compiled concurrently (XLA
-    releases the GIL), so each record's ``compile_s`` is its time under that contention."""
+    """Each algorithm's own program, timed one after another: ``(records, compile wall s)``. The
+    programs are lowered one by one, then compiled ``compile_threads`` at a time (XLA releases the
+    GIL), so with more than one each record's ``compile_s`` is its time under that contention."""
     prepared = [_prepare(a, env_name, seeds, backend, steps, num_envs, hidden, batch, updates, chunk_steps, sets)
                 for a in algos]
     t = time.time()
-    if compile_threads > 1:
-        def lower(c, s):
-            t0 = time.time()
-            return jax.jit(c, donate_argnums=0).lower(s, 0), time.time() - t0
-
-        lowered = [lower(c, s) for c, s, _ in prepared]
-
-        def finish(item):  # compile_s: its own lowering + its compile under contention
-            low, lower_s = item
-            t0 = time.time()
-            compiled = low.compile()
-            return compiled, lower_s + time.time() - t0
-
-        with ThreadPoolExecutor(compile_threads) as pool:
-            compiled = list(pool.map(finish, lowered))
-    else:
-        compiled = [_compile(c, s) for c, s, _ in prepared]
+    lowered = [_lower(c, s) for c, s, _ in prepared]
+    with ThreadPoolExecutor(compile_threads) as pool:
+        compiled = list(pool.map(_finish, lowered))
     wall = time.time() - t
     records = [_record(cfg, compile_s, *_time_compiled(prog, state, cfg.loop))
                for (prog, compile_s), (_, state, cfg) in zip(compiled, prepared)]

@@ -407,9 +407,9 @@ def _member_pieces(env: SafeEnv, agent: Agent, cfg: LoopConfig, v_reset, v_step)
         )
         zeros = jnp.zeros((n,))
         stats = EpisodeStats(zeros, zeros, jnp.zeros(()), jnp.zeros(()), zeros)
-        # shapes only: every chunk draws its own pool (chunk_start); a key off the run's stream,
-        # so a run without a pool draws exactly what it drew before pools existed
-        pool = v_reset(jax.random.split(jax.random.fold_in(k_fill, 1), cfg.reset_pool)) if cfg.reset_pool else None
+        # shapes only (zeros, no resets computed): every chunk draws its own pool (chunk_start)
+        pool = tmap(lambda x: jnp.zeros(x.shape, x.dtype),
+                    jax.eval_shape(lambda: v_reset(jax.random.split(k_fill, cfg.reset_pool)))) if cfg.reset_pool else None
         return TrainState(agent_state, env_state, buffers, stats, key, pool,
                           jnp.zeros((), jnp.int32) if cfg.reset_pool else None)
 
